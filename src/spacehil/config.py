@@ -1,0 +1,392 @@
+"""Scenario schema and loading: TOML -> validated pydantic models.
+
+A scenario file is validated once, before the first tick; a bad file fails
+with a :class:`~spacehil.errors.ConfigError` naming the field, the value and the
+rule, e.g. ``target.mass_kg: must be > 0, got -3.0``. Every model forbids
+unknown fields. Units are SI and appear in the field names (``_m``, ``_s``,
+``_kg``, ``_N_per_m``, ...). Angles given in degrees say so (``_deg``).
+
+Unit conversions from the paper: 1 N/mm = 1000 N/m; 1 Ns/mm = 1000 Ns/m.
+
+Frames (SPEC §2): ``lab`` (the paper's O_base), ``target_com``,
+``service_com``, ``sensor`` (on the target side, O_S / O_fs), ``ee`` (the
+robot flange, O_IE) and ``tool`` (the tip of the servicer's collision rod, the
+contact point O_p).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from .dynamics import check_inertia
+from .errors import ConfigError
+
+__all__ = [
+    "Scenario",
+    "BodyConfig",
+    "TargetConfig",
+    "ServicerConfig",
+    "InitialConfig",
+    "ContactConfig",
+    "RobotConfig",
+    "RailConfig",
+    "LabConfig",
+    "SensorConfig",
+    "DetectionConfig",
+    "SafetyConfig",
+    "DynamicsConfig",
+    "TruthConfig",
+    "load_scenario",
+    "scenario_from_dict",
+    "STRATEGIES",
+]
+
+#: Compensation strategies known to the loop (the "strategy" slot of the tick).
+STRATEGIES: tuple[str, ...] = ("none",)
+
+Vec3 = tuple[float, float, float]
+PosFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+def _inertia_field(v: Any, name: str) -> tuple[tuple[float, float, float], ...]:
+    arr = np.asarray(v, dtype=np.float64)
+    if arr.shape == (3,):
+        arr = np.diag(arr)
+    try:
+        arr = check_inertia(arr, name)
+    except ValueError as exc:
+        raise ValueError(str(exc).removeprefix(f"{name} ")) from None
+    return tuple(tuple(float(x) for x in row) for row in arr)
+
+
+class BodyConfig(_Model):
+    """Rigid-body parameters of one satellite."""
+
+    mass_kg: PosFloat
+    inertia_kg_m2: Any = Field(
+        description="inertia about the CoM in body axes: 3 principal moments or a 3x3 matrix"
+    )
+
+    @field_validator("inertia_kg_m2", mode="before")
+    @classmethod
+    def _check_inertia(cls, v):
+        try:
+            return _inertia_field(v, "inertia")
+        except (TypeError, ValueError) as exc:
+            raise ValueError(str(exc)) from None
+
+    @property
+    def inertia(self) -> np.ndarray:
+        return np.array(self.inertia_kg_m2, dtype=np.float64)
+
+
+class TargetConfig(BodyConfig):
+    """The target satellite (mock-up on the testbed, carries the F/T sensor)."""
+
+    mass_kg: PosFloat = 4000.0
+    inertia_kg_m2: Any = (3684.0, 3684.0, 3684.0)
+    sensor_position_m: Vec3 = Field(
+        (-1.0, 0.0, 0.0), description="sensor origin in the target CoM frame (T_target_com_sensor)"
+    )
+    sensor_rpy_deg: Vec3 = (0.0, 0.0, 0.0)
+
+
+class ServicerConfig(BodyConfig):
+    """The servicing satellite (rendered by the robot)."""
+
+    mass_kg: PosFloat = 300.0
+    inertia_kg_m2: Any = (98.0, 98.0, 98.0)
+    tool_position_m: Vec3 = Field(
+        (1.5, 0.0, 0.0),
+        description="docking tool tip in the servicer CoM frame (T_service_com_tool)",
+    )
+    tool_rpy_deg: Vec3 = (0.0, 0.0, 0.0)
+
+
+class InitialConfig(_Model):
+    """Initial relative state; the target starts at rest at the inertial origin."""
+
+    tool_position_m: Vec3 = Field(
+        (-0.135, 0.0, 0.0), description="tool tip in the sensor frame at t = 0"
+    )
+    relative_velocity_mps: Vec3 = Field(
+        (0.02, 0.0, 0.0), description="tool tip velocity relative to the target, sensor axes"
+    )
+    servicer_angular_velocity_radps: Vec3 = (0.0, 0.0, 0.0)
+    target_angular_velocity_radps: Vec3 = (0.0, 0.0, 0.0)
+
+
+class ContactConfig(_Model):
+    """Contact law (Eq. 23-24) and geometry: two faces across a gap (sensor frame)."""
+
+    model: Literal["virtual_wall", "docking"] = "virtual_wall"
+    stiffness_N_per_m: PosFloat = 70_000.0
+    damping_Ns_per_m: NonNegFloat = 100.0
+    p_max_m: NonNegFloat = Field(0.001, description="full-damping depth of the Step law (Eq. 24)")
+    gap_m: PosFloat = 0.050
+    center_m: Vec3 = Field((-0.15, 0.0, 0.0), description="centre of the gap in the sensor frame")
+    wedge_angle_deg: Annotated[float, Field(ge=0.0, lt=60.0)] = 0.0
+    unilateral: bool = True
+
+
+# Joint speed limits of the KR QUANTEC R2700 data sheet [deg/s] (A1..A6).
+_KR_SPEED_DEGPS = (105.0, 101.0, 107.0, 136.0, 129.0, 206.0)
+
+
+class RobotConfig(_Model):
+    """Industrial robot response and the fixed space robot + collision rod."""
+
+    transport_delay_s: NonNegFloat = 0.004
+    servo_time_constant_s: NonNegFloat = 0.008
+    joint_speed_limits_degps: tuple[PosFloat, ...] = _KR_SPEED_DEGPS
+    joint_acceleration_limits_degps2: tuple[PosFloat, ...] = tuple(3.0 * v for v in _KR_SPEED_DEGPS)
+    flange_to_tool_m: Vec3 = Field(
+        (0.0, 0.0, 0.9), description="tool tip in the flange frame (space robot in its fixed pose)"
+    )
+    flange_to_tool_rpy_deg: Vec3 = Field(
+        (0.0, -90.0, 0.0), description="tool axes in the flange frame: default tool x = flange z"
+    )
+    dh: tuple[tuple[Finite, Finite, Finite, Finite], ...] | None = Field(
+        None, description="optional DH table override, rows [a_m, alpha_rad, d_m, theta_offset_rad]"
+    )
+    home_deg: tuple[Finite, ...] | None = Field(
+        None, description="reference joint vector for the initial IK branch [deg]"
+    )
+
+    @field_validator("joint_speed_limits_degps", "joint_acceleration_limits_degps2")
+    @classmethod
+    def _six(cls, v):
+        if len(v) != 6:
+            raise ValueError(f"needs 6 values (one per joint), got {len(v)}")
+        return v
+
+    @field_validator("dh")
+    @classmethod
+    def _dh_rows(cls, v):
+        if v is not None and len(v) != 6:
+            raise ValueError(f"needs 6 rows, got {len(v)}")
+        return v
+
+    @field_validator("home_deg")
+    @classmethod
+    def _home6(cls, v):
+        if v is not None and len(v) != 6:
+            raise ValueError(f"needs 6 values, got {len(v)}")
+        return v
+
+
+class RailConfig(_Model):
+    """Linear rail along lab x carrying the robot base."""
+
+    length_m: PosFloat = 12.0
+    speed_limit_mps: PosFloat = 1.6
+    acceleration_limit_mps2: PosFloat = 1.0
+    transport_delay_s: NonNegFloat = 0.004
+    time_constant_s: NonNegFloat = 0.008
+    mount_position_m: Vec3 = Field(
+        (0.0, 0.0, 0.0), description="robot base origin in the lab at rail position 0"
+    )
+    comfort_reach_m: PosFloat = Field(
+        1.7, description="preferred horizontal reach of the wrist centre in front of the carriage"
+    )
+    band_m: NonNegFloat = Field(
+        0.3, description="the rail holds while the reach stays within comfort +- band"
+    )
+
+
+class LabConfig(_Model):
+    """Where the target mock-up's sensor sits in the lab."""
+
+    sensor_position_m: Vec3 = (8.0, 0.0, 1.3)
+    sensor_rpy_deg: Vec3 = (0.0, 0.0, 0.0)
+
+
+class SensorConfig(_Model):
+    """Six-axis F/T sensor model (see :mod:`spacehil.sensor`)."""
+
+    time_constant_s: NonNegFloat = Field(0.002, description="first-order lag tau_m (Eq. 10)")
+    transport_delay_s: NonNegFloat = 0.0
+    noise_force_N: NonNegFloat = 0.5
+    noise_moment_Nm: NonNegFloat = 0.05
+    bias_force_N: Vec3 = (0.0, 0.0, 0.0)
+    bias_moment_Nm: Vec3 = (0.0, 0.0, 0.0)
+    saturation_force_N: PosFloat = 2500.0
+    saturation_moment_Nm: PosFloat = 400.0
+    quantization_force_N: NonNegFloat = 0.0
+    quantization_moment_Nm: NonNegFloat = 0.0
+
+
+class DetectionConfig(_Model):
+    """Contact detection on the measured force magnitude, with hysteresis."""
+
+    force_on_N: PosFloat = 5.0
+    force_off_N: PosFloat = 2.0
+
+    @model_validator(mode="after")
+    def _hysteresis(self):
+        if self.force_off_N >= self.force_on_N:
+            raise ValueError(
+                f"force_off_N must be < force_on_N, got {self.force_off_N} >= {self.force_on_N}"
+            )
+        return self
+
+
+class SafetyConfig(_Model):
+    """Safety stop of the test, as on the real testbed (the paper stops diverging runs).
+
+    A run ends (gracefully, with what it computed) when the measured force or
+    the rendered port speed exceeds these limits, before the robot is
+    commanded further.
+    """
+
+    max_force_N: PosFloat = 1500.0
+    max_speed_mps: PosFloat = 0.5
+
+
+class DynamicsConfig(_Model):
+    """Integrator of the free-floating dynamics in the loop."""
+
+    integrator: Literal["symplectic_euler", "rk4"] = "symplectic_euler"
+
+
+class TruthConfig(_Model):
+    """Ground-truth integration (scipy ``solve_ivp`` with contact events)."""
+
+    method: Literal["DOP853", "RK45", "Radau", "LSODA"] = "DOP853"
+    rtol: Annotated[float, Field(gt=0.0, lt=1e-3)] = 1e-10
+    atol: Annotated[float, Field(gt=0.0, lt=1e-3)] = 1e-12
+
+
+class Scenario(_Model):
+    """A whole scenario: both satellites, the testbed, the contact and the run."""
+
+    name: str = "scenario"
+    description: str = ""
+    duration_s: PosFloat = 20.0
+    sample_time_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.001
+    strategy: str = "none"
+    seed: Annotated[int, Field(ge=0)] = 0
+    target: TargetConfig = TargetConfig()
+    servicer: ServicerConfig = ServicerConfig()
+    initial: InitialConfig = InitialConfig()
+    contact: ContactConfig = ContactConfig()
+    robot: RobotConfig = RobotConfig()
+    rail: RailConfig = RailConfig()
+    lab: LabConfig = LabConfig()
+    sensor: SensorConfig = SensorConfig()
+    detection: DetectionConfig = DetectionConfig()
+    safety: SafetyConfig = SafetyConfig()
+    dynamics: DynamicsConfig = DynamicsConfig()
+    truth: TruthConfig = TruthConfig()
+
+    @field_validator("strategy")
+    @classmethod
+    def _known_strategy(cls, v):
+        if v not in STRATEGIES:
+            raise ValueError(f"unknown strategy {v!r}; known: {', '.join(STRATEGIES)}")
+        return v
+
+    @model_validator(mode="after")
+    def _whole(self):
+        n = self.duration_s / self.sample_time_s
+        if n > 2**31:
+            raise ValueError(f"duration_s / sample_time_s = {n:.3g} ticks is too many")
+        gap = self.contact.gap_m
+        x = self.initial.tool_position_m[0] - self.contact.center_m[0]
+        if abs(x) >= 0.5 * gap:
+            raise ValueError(
+                f"initial.tool_position_m must start the tool inside the gap "
+                f"(|x - contact.center_m[0]| < gap_m/2 = {0.5 * gap:g} m), got x = {x:g} m"
+            )
+        return self
+
+    @property
+    def n_ticks(self) -> int:
+        """Number of ticks of the run, ``round(duration / T)`` (time is an integer tick)."""
+        return int(round(self.duration_s / self.sample_time_s))
+
+    def with_updates(self, **updates: Any) -> Scenario:
+        """A validated copy with dotted-path updates, e.g. ``{"robot.transport_delay_s": 0}``."""
+        data = self.model_dump()
+        for path, value in updates.items():
+            node = data
+            keys = path.split(".")
+            for key in keys[:-1]:
+                if key not in node or not isinstance(node[key], dict):
+                    raise ConfigError(f"{path}: unknown section {key!r}")
+                node = node[key]
+            if keys[-1] not in node:
+                raise ConfigError(f"{path}: unknown field {keys[-1]!r}")
+            node[keys[-1]] = value
+        return scenario_from_dict(data)
+
+
+def _format_error(err: dict, source: str) -> str:
+    loc = ".".join(str(p) for p in err.get("loc", ())) or "(scenario)"
+    kind = err.get("type", "")
+    value = err.get("input")
+    if kind == "extra_forbidden":
+        return f"{source}{loc}: unknown field (check the spelling; see spacehil.config)"
+    msg = err.get("msg", "invalid").removeprefix("Value error, ")
+    msg = msg.replace("Input should be greater than or equal to", "must be >=")
+    msg = msg.replace("Input should be greater than", "must be >")
+    msg = msg.replace("Input should be less than or equal to", "must be <=")
+    msg = msg.replace("Input should be less than", "must be <")
+    if kind in ("missing",):
+        return f"{source}{loc}: required field is missing"
+    if isinstance(value, dict):
+        return f"{source}{loc}: {msg}"
+    return f"{source}{loc}: {msg}, got {value!r}"
+
+
+def scenario_from_dict(data: dict, source: str = "") -> Scenario:
+    """Validate a scenario given as a dict (e.g. parsed TOML).
+
+    Raises
+    ------
+    ConfigError
+        One line per problem, each naming the field, the rule and the value.
+    """
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        prefix = f"{source}: " if source else ""
+        lines = [_format_error(e, prefix) for e in exc.errors()]
+        raise ConfigError("\n".join(lines)) from None
+
+
+def load_scenario(path: str | Path, **updates: Any) -> Scenario:
+    """Load and validate a TOML scenario file; optional dotted-path ``updates``."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"scenario file not found: {p}")
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    sc = scenario_from_dict(data, source=str(p))
+    return sc.with_updates(**updates) if updates else sc
+
+
+def deg(v) -> np.ndarray:
+    """Degrees -> radians as a float64 array."""
+    return np.asarray(v, dtype=np.float64) * (math.pi / 180.0)

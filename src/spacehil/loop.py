@@ -1,0 +1,457 @@
+"""The HIL tick, in the order it runs (SPEC §3, the paper's Fig. 3 and Fig. 9).
+
+One tick ``k`` (time ``t = k T``; time is an integer tick, never accumulated):
+
+1. **Facility** (simulation only): robot and rail axes respond to the delayed
+   command (:func:`spacehil.facility.servo_response`); forward kinematics
+   gives the actual tool (rod tip) pose and twist in the sensor frame
+   (Eq. 1-2, 16-17); the contact model gives the true wrench (Eq. 23-24);
+   the F/T sensor model returns the measured wrench.
+2. **Measurement check**: a non-finite measurement is never passed on; the
+   last finite one is held and the fault counted.
+3. **Contact gate**: ``||F_mea||`` against ``force_on``/``force_off`` with
+   hysteresis.
+4. **Compensation** (the strategy slot): ``none`` passes the measured wrench
+   straight to the dynamics.
+5. **Port bookkeeping**: port velocity ``v_des`` (the model's tool velocity
+   relative to the target at tick ``k``) and the port energy
+   ``E(k) = sum F.v T`` (Eq. 7; ``P = F.v`` is the power into the environment).
+6. **Free-floating dynamics** of both satellites, one step (Eq. 3-6).
+7. **Command**: the new relative tool pose -> desired flange pose in the lab
+   -> rail rule + closed-form IK (nearest branch to the previous command)
+   -> joint command for time ``(k+1) T``, pushed into the delay buffer.
+
+Every function here is numba-compiled and real-time safe: it works on the
+preallocated arrays of :class:`~spacehil.model.Model` and
+:class:`~spacehil.model.Data` and allocates nothing. Faults stop the run with a
+status code (``STATUS_*``); the Python runner turns that into a typed error
+that carries everything computed so far.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .contact import contact_wrench
+from .dynamics import kinetic_energy, step_two_bodies, tool_relative_state
+from .facility import robot_tool_state, servo_response
+from .math3d import (
+    add,
+    cross,
+    dot,
+    mat_mul,
+    mat_T,
+    mat_T_vec,
+    mat_to_quat,
+    mat_vec,
+    quat_exp,
+    quat_mul,
+    quat_normalize,
+    quat_to_mat,
+    sub,
+)
+from .model import (
+    F_E_PORT,
+    F_E_PORT_ACT,
+    I_CMD_HEAD,
+    I_IN_CONTACT,
+    I_LIMITED_AXIS_TICKS,
+    I_RAIL_FAULTS,
+    I_SENSOR_FAULTS,
+    I_SENSOR_HEAD,
+    I_STATUS,
+    I_TICK,
+)
+from .robot.kinematics import IK_JOINT_LIMIT, IK_OK, IK_UNREACHABLE, ik_all, select_solution
+from .robot.rail import rail_command
+from .sensor import sensor_measure
+
+__all__ = [
+    "COLUMNS",
+    "N_COLUMNS",
+    "STATUS_OK",
+    "STATUS_UNREACHABLE",
+    "STATUS_JOINT_LIMIT",
+    "STATUS_RAIL_TRAVEL",
+    "STATUS_NONFINITE_STATE",
+    "STATUS_SAFETY_FORCE",
+    "STATUS_SAFETY_SPEED",
+    "SAFETY_STOPS",
+    "STATUS_MESSAGES",
+    "tick",
+    "run_ticks",
+    "command_from_bodies",
+    "preroll",
+    "col",
+]
+
+STATUS_OK = 0
+STATUS_UNREACHABLE = 1
+STATUS_JOINT_LIMIT = 2
+STATUS_RAIL_TRAVEL = 3
+STATUS_NONFINITE_STATE = 4
+STATUS_SAFETY_FORCE = 5
+STATUS_SAFETY_SPEED = 6
+#: statuses that end a run gracefully (the test is stopped, not failed)
+SAFETY_STOPS = (STATUS_SAFETY_FORCE, STATUS_SAFETY_SPEED)
+STATUS_MESSAGES = {
+    STATUS_OK: "ok",
+    STATUS_UNREACHABLE: "desired flange pose unreachable (no IK solution)",
+    STATUS_JOINT_LIMIT: "every IK solution of the desired flange pose violates a joint limit",
+    STATUS_RAIL_TRAVEL: "the rail would have to leave its travel",
+    STATUS_NONFINITE_STATE: "the dynamics state became non-finite",
+    STATUS_SAFETY_FORCE: "safety stop: measured force above safety.max_force_N",
+    STATUS_SAFETY_SPEED: "safety stop: rendered speed above safety.max_speed_mps",
+}
+
+#: Logged time-series columns, in order; units are part of each name.
+COLUMNS: tuple[str, ...] = (
+    "t_s",
+    # desired = the dynamics model's tool pose/twist relative to the target, sensor frame
+    "des_x_m", "des_y_m", "des_z_m",
+    "des_qw", "des_qx", "des_qy", "des_qz",
+    "des_vx_mps", "des_vy_mps", "des_vz_mps",
+    "des_wx_radps", "des_wy_radps", "des_wz_radps",
+    # actual = the robot's tool pose/twist, sensor frame
+    "act_x_m", "act_y_m", "act_z_m",
+    "act_qw", "act_qx", "act_qy", "act_qz",
+    "act_vx_mps", "act_vy_mps", "act_vz_mps",
+    "act_wx_radps", "act_wy_radps", "act_wz_radps",
+    # wrenches, sensor frame, about the sensor origin
+    "true_Fx_N", "true_Fy_N", "true_Fz_N", "true_Mx_Nm", "true_My_Nm", "true_Mz_Nm",
+    "mea_Fx_N", "mea_Fy_N", "mea_Fz_N", "mea_Mx_Nm", "mea_My_Nm", "mea_Mz_Nm",
+    "comp_Fx_N", "comp_Fy_N", "comp_Fz_N", "comp_Mx_Nm", "comp_My_Nm", "comp_Mz_Nm",
+    "penetration_m",
+    "in_contact",
+    "E_port_J",
+    "E_port_act_J",
+    "kinetic_energy_J",
+    "q1_rad", "q2_rad", "q3_rad", "q4_rad", "q5_rad", "q6_rad", "rail_m",
+    "q1_cmd_rad", "q2_cmd_rad", "q3_cmd_rad", "q4_cmd_rad", "q5_cmd_rad", "q6_cmd_rad",
+    "rail_cmd_m",
+)  # fmt: skip
+N_COLUMNS = len(COLUMNS)
+_IDX = {name: i for i, name in enumerate(COLUMNS)}
+
+
+def col(name: str) -> int:
+    """Column index of a logged quantity (e.g. ``col("des_vx_mps")``)."""
+    return _IDX[name]
+
+
+C_T = _IDX["t_s"]
+C_DES = _IDX["des_x_m"]
+C_ACT = _IDX["act_x_m"]
+C_TRUE = _IDX["true_Fx_N"]
+C_MEA = _IDX["mea_Fx_N"]
+C_COMP = _IDX["comp_Fx_N"]
+C_PEN = _IDX["penetration_m"]
+C_CONTACT = _IDX["in_contact"]
+C_E = _IDX["E_port_J"]
+C_E_ACT = _IDX["E_port_act_J"]
+C_KE = _IDX["kinetic_energy_J"]
+C_Q = _IDX["q1_rad"]
+C_QCMD = _IDX["q1_cmd_rad"]
+
+
+@njit(cache=True)
+def _write_pose_twist(row, c0, R, p, v, w):
+    q = mat_to_quat(R)
+    row[c0 + 0] = p[0]
+    row[c0 + 1] = p[1]
+    row[c0 + 2] = p[2]
+    row[c0 + 3] = q[0]
+    row[c0 + 4] = q[1]
+    row[c0 + 5] = q[2]
+    row[c0 + 6] = q[3]
+    row[c0 + 7] = v[0]
+    row[c0 + 8] = v[1]
+    row[c0 + 9] = v[2]
+    row[c0 + 10] = w[0]
+    row[c0 + 11] = w[1]
+    row[c0 + 12] = w[2]
+
+
+@njit(cache=True)
+def relative_kinetic_energy(bodies, mass, inertia):
+    """Kinetic energy of both satellites in the system's CoM frame [J].
+
+    Total kinetic energy minus that of the CoM motion (constant in free space),
+    so that it is the energy the contact can exchange.
+    """
+    M = mass[0] + mass[1]
+    vx = (mass[0] * bodies[0, 3] + mass[1] * bodies[1, 3]) / M
+    vy = (mass[0] * bodies[0, 4] + mass[1] * bodies[1, 4]) / M
+    vz = (mass[0] * bodies[0, 5] + mass[1] * bodies[1, 5]) / M
+    return kinetic_energy(bodies, mass, inertia) - 0.5 * M * (vx * vx + vy * vy + vz * vz)
+
+
+@njit(cache=True)
+def command_from_bodies(m, d, bodies):
+    """Joint + rail command that renders ``bodies``' relative tool pose (step 7).
+
+    ``T_lab_ee = T_lab_S T_S_tool T_tool_ee``; the rail rule places the
+    carriage, the arm's IK takes the rest, choosing the solution nearest to
+    the previous command ``d.q_cmd`` (a consistent branch over time). Writes
+    ``d.q_cmd`` on success. Returns a ``STATUS_*`` code.
+    """
+    R_S_tool, p_S_tool, v_S, w_S = tool_relative_state(
+        bodies, m.R_tc_S, m.p_tc_S, m.R_sc_tool, m.p_sc_tool
+    )
+    R_lab_tool = mat_mul(m.R_lab_S, R_S_tool)
+    p_lab_tool = add(mat_vec(m.R_lab_S, p_S_tool), m.p_lab_S)
+    R_lab_ee = mat_mul(R_lab_tool, m.R_tool_ee)
+    p_lab_ee = add(mat_vec(R_lab_tool, m.p_tool_ee), p_lab_tool)
+    # wrist centre = flange - d6 z6 (z6 = third column of R_lab_ee)
+    d6 = m.dh[5, 2]
+    x_wc = p_lab_ee[0] - d6 * R_lab_ee[2]
+    s_cmd, rail_status = rail_command(
+        x_wc - m.p_lab_mount[0], d.q_cmd[6], m.rail_comfort, m.rail_band, m.rail_min, m.rail_max
+    )
+    if rail_status != 0:
+        d.ints[I_RAIL_FAULTS] += 1
+        return STATUS_RAIL_TRAVEL
+    p_b_ee = (
+        p_lab_ee[0] - m.p_lab_mount[0] - s_cmd,
+        p_lab_ee[1] - m.p_lab_mount[1],
+        p_lab_ee[2] - m.p_lab_mount[2],
+    )
+    ik_all(m.dh, R_lab_ee, p_b_ee, d.q_cmd[:6], d.ik_q, d.ik_ok)
+    st = select_solution(d.ik_q, d.ik_ok, d.q_cmd[:6], m.q_limits, m.ik_weights, d.q_sel)
+    if st == IK_UNREACHABLE:
+        return STATUS_UNREACHABLE
+    if st == IK_JOINT_LIMIT:
+        return STATUS_JOINT_LIMIT
+    for j in range(6):
+        d.q_cmd[j] = d.q_sel[j]
+    d.q_cmd[6] = s_cmd
+    return STATUS_OK
+
+
+@njit(cache=True)
+def _push_command(d):
+    n = d.cmd_buf.shape[0]
+    h = (d.ints[I_CMD_HEAD] + 1) % n
+    for j in range(7):
+        d.cmd_buf[h, j] = d.q_cmd[j]
+    d.ints[I_CMD_HEAD] = h
+
+
+@njit(cache=True)
+def _robot_follow(m, d):
+    """Facility step 1a: every axis follows its own delayed command."""
+    n = d.cmd_buf.shape[0]
+    h = d.ints[I_CMD_HEAD]
+    # read the delayed command per axis without allocating
+    u0 = d.cmd_buf[(h - m.axis_delay[0]) % n, 0]
+    u1 = d.cmd_buf[(h - m.axis_delay[1]) % n, 1]
+    u2 = d.cmd_buf[(h - m.axis_delay[2]) % n, 2]
+    u3 = d.cmd_buf[(h - m.axis_delay[3]) % n, 3]
+    u4 = d.cmd_buf[(h - m.axis_delay[4]) % n, 4]
+    u5 = d.cmd_buf[(h - m.axis_delay[5]) % n, 5]
+    u6 = d.cmd_buf[(h - m.axis_delay[6]) % n, 6]
+    u = (u0, u1, u2, u3, u4, u5, u6)
+    n_sat = servo_response(d.q_act, d.qd_act, u, m.servo_alpha, m.qd_max, m.qdd_max, m.dt)
+    if n_sat > 0:
+        d.ints[I_LIMITED_AXIS_TICKS] += 1
+
+
+@njit(cache=True)
+def _ramp(j, n_ramp):
+    """Smoothstep velocity fraction 0 -> 1 over the first ``n_ramp`` pre-roll ticks."""
+    if j >= n_ramp:
+        return 1.0
+    x = j / n_ramp
+    return x * x * (3.0 - 2.0 * x)
+
+
+@njit(cache=True)
+def preroll(m, d, n_warm):
+    """Bring the robot from rest into steady free-flight following before t = 0.
+
+    The paper's step (1): the simulator follows the initial motion before the
+    first collision. Over ``n_warm`` ticks before ``t = 0`` the desired
+    trajectory is the free flight that arrives at the initial state, with the
+    velocities (and body rates) ramped smoothly from zero over the first half
+    (so the robot starts at rest on its first pose) and constant over the
+    second half (so delays and lags settle). The dynamics state itself is not
+    touched; the counters are reset afterwards. Returns a ``STATUS_*``.
+    """
+    tmp = d.bodies_tmp
+    n_ramp = n_warm // 2
+    # equivalent free-flight time of each pre-roll pose: tau_eff(n_warm) = 0
+    tau = 0.0
+    for j in range(1, n_warm + 1):
+        tau -= _ramp(j, n_ramp) * m.dt
+    for j in range(n_warm + 1):
+        if j > 0:
+            tau += _ramp(j, n_ramp) * m.dt
+        for i in range(2):
+            for c in range(13):
+                tmp[i, c] = d.bodies[i, c]
+            tmp[i, 0] += tau * d.bodies[i, 3]
+            tmp[i, 1] += tau * d.bodies[i, 4]
+            tmp[i, 2] += tau * d.bodies[i, 5]
+            q = quat_normalize(
+                quat_mul(
+                    (d.bodies[i, 6], d.bodies[i, 7], d.bodies[i, 8], d.bodies[i, 9]),
+                    quat_exp((tau * d.bodies[i, 10], tau * d.bodies[i, 11], tau * d.bodies[i, 12])),
+                )
+            )
+            tmp[i, 6], tmp[i, 7], tmp[i, 8], tmp[i, 9] = q[0], q[1], q[2], q[3]
+        st = command_from_bodies(m, d, tmp)
+        if st != STATUS_OK:
+            return st
+        if j == 0:
+            for a in range(7):
+                d.q_act[a] = d.q_cmd[a]
+                d.qd_act[a] = 0.0
+            for r in range(d.cmd_buf.shape[0]):
+                for a in range(7):
+                    d.cmd_buf[r, a] = d.q_cmd[a]
+        else:
+            _robot_follow(m, d)
+            _push_command(d)
+    d.ints[I_LIMITED_AXIS_TICKS] = 0
+    d.ints[I_RAIL_FAULTS] = 0
+    return STATUS_OK
+
+
+@njit(cache=True)
+def tick(m, d, noise, row):
+    """One HIL tick (module docstring, steps 1-7). Real-time safe.
+
+    Parameters
+    ----------
+    m, d : Model, Data
+    noise : (6,) array
+        Standard normal draws for the sensor at this tick.
+    row : (N_COLUMNS,) array
+        Log row of this tick (written).
+
+    Returns
+    -------
+    int
+        ``STATUS_OK`` or the fault that stopped the tick before its command.
+    """
+    k = d.ints[I_TICK]
+    dt = m.dt
+    # 1. facility: robot response, tool state, contact, sensor
+    _robot_follow(m, d)
+    R_act, p_act, v_act, w_act = robot_tool_state(
+        m.dh, d.q_act, d.qd_act, m.p_lab_mount, m.R_ee_tool, m.p_ee_tool, m.R_lab_S, m.p_lab_S
+    )
+    F_true, M_true, pen = contact_wrench(m.faces, p_act, v_act)
+    w_true = (F_true[0], F_true[1], F_true[2], M_true[0], M_true[1], M_true[2])
+    d.ints[I_SENSOR_HEAD] = sensor_measure(
+        w_true,
+        d.sensor_buf,
+        d.ints[I_SENSOR_HEAD],
+        d.sensor_filt,
+        m.sensor_beta,
+        noise,
+        m.sensor_sigma,
+        m.sensor_bias,
+        m.sensor_saturation,
+        m.sensor_quantum,
+        d.w_mea,
+    )
+    # 2. measurement check: hold the last finite wrench, count the fault
+    finite = True
+    for j in range(6):
+        if not math.isfinite(d.w_mea[j]):
+            finite = False
+    if finite:
+        for j in range(6):
+            d.w_valid[j] = d.w_mea[j]
+    else:
+        d.ints[I_SENSOR_FAULTS] += 1
+    # 3. contact gate with hysteresis on ||F||
+    f_mag = math.sqrt(d.w_valid[0] ** 2 + d.w_valid[1] ** 2 + d.w_valid[2] ** 2)
+    if d.ints[I_IN_CONTACT] == 0:
+        if f_mag > m.force_on:
+            d.ints[I_IN_CONTACT] = 1
+    elif f_mag < m.force_off:
+        d.ints[I_IN_CONTACT] = 0
+    # 4. compensation slot: "none" passes the measured wrench straight through
+    for j in range(6):
+        d.w_comp[j] = d.w_valid[j]
+    # 5. port bookkeeping (Eq. 7): power = F.v_tip + M_tip.omega, with the
+    #    moment taken about the tip (the velocity's point)
+    R_des, p_des, v_des, w_des = tool_relative_state(
+        d.bodies, m.R_tc_S, m.p_tc_S, m.R_sc_tool, m.p_sc_tool
+    )
+    F_c = (d.w_comp[0], d.w_comp[1], d.w_comp[2])
+    M_c_tip = sub((d.w_comp[3], d.w_comp[4], d.w_comp[5]), cross(p_des, F_c))
+    d.floats[F_E_PORT] += (dot(F_c, v_des) + dot(M_c_tip, w_des)) * dt
+    M_t_tip = sub(M_true, cross(p_act, F_true))
+    d.floats[F_E_PORT_ACT] += (dot(F_true, v_act) + dot(M_t_tip, w_act)) * dt
+    # log (state at tick k, before the dynamics step)
+    row[C_T] = k * dt
+    _write_pose_twist(row, C_DES, R_des, p_des, v_des, w_des)
+    _write_pose_twist(row, C_ACT, R_act, p_act, v_act, w_act)
+    for j in range(6):
+        row[C_TRUE + j] = w_true[j]
+        row[C_MEA + j] = d.w_mea[j]
+        row[C_COMP + j] = d.w_comp[j]
+    row[C_PEN] = pen
+    row[C_CONTACT] = d.ints[I_IN_CONTACT]
+    row[C_E] = d.floats[F_E_PORT]
+    row[C_E_ACT] = d.floats[F_E_PORT_ACT]
+    row[C_KE] = relative_kinetic_energy(d.bodies, m.mass, m.inertia)
+    for j in range(7):
+        row[C_Q + j] = d.q_act[j]
+    if f_mag > m.safety_force:
+        return STATUS_SAFETY_FORCE
+    # 6. free-floating dynamics of both satellites (Eq. 3-6)
+    step_two_bodies(
+        d.bodies,
+        F_c,
+        (d.w_comp[3], d.w_comp[4], d.w_comp[5]),
+        m.R_tc_S,
+        m.p_tc_S,
+        m.mass,
+        m.inertia,
+        m.inertia_inv,
+        dt,
+        m.integrator,
+    )
+    for i in range(2):
+        for c in range(13):
+            if not math.isfinite(d.bodies[i, c]):
+                return STATUS_NONFINITE_STATE
+    if math.sqrt(dot(v_des, v_des)) > m.safety_speed:
+        return STATUS_SAFETY_SPEED
+    # 7. command for time (k+1) T
+    st = command_from_bodies(m, d, d.bodies)
+    for j in range(7):
+        row[C_QCMD + j] = d.q_cmd[j]
+    if st != STATUS_OK:
+        return st
+    _push_command(d)
+    d.ints[I_TICK] = k + 1
+    return STATUS_OK
+
+
+@njit(cache=True)
+def run_ticks(m, d, noise, log):
+    """Run ``len(noise)`` ticks, logging row ``i`` of ``log`` per tick.
+
+    Stops at the first fault. Returns the number of ticks completed; the
+    fault (if any) is in ``d.ints[I_STATUS]``, and the faulting tick's row is
+    logged as far as it got.
+    """
+    n = noise.shape[0]
+    for i in range(n):
+        st = tick(m, d, noise[i], log[i])
+        if st != STATUS_OK:
+            d.ints[I_STATUS] = st
+            return i
+    return n
+
+
+# Helpers re-exported for tests and notebooks.
+_unused = (np, mat_T, mat_T_vec, quat_to_mat, IK_OK)

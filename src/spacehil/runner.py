@@ -1,0 +1,246 @@
+"""Run a scenario: the HIL loop over all ticks, the ground truth, the summary.
+
+``spacehil.run(scenario)`` is the one call a notebook needs::
+
+    import spacehil
+    res = spacehil.run("scenarios/virtual_wall.toml")
+    res.summary["collisions"][0]["cov"]
+    res.series["des_vx_mps"]          # numpy array per logged column
+    res.save("out/virtual_wall")      # summary.json, timeseries.parquet, plots
+
+The loop runs in compiled chunks of ticks (:func:`spacehil.loop.run_ticks`);
+sensor noise for each chunk is drawn from one seeded ``numpy.random.Generator``
+(PCG64), so a run is reproducible from its scenario alone. Not real-time safe
+itself (it allocates the log); the per-tick work it calls is.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .config import Scenario, load_scenario
+from .errors import RunFault
+from .loop import COLUMNS, N_COLUMNS, SAFETY_STOPS, STATUS_MESSAGES, preroll, run_ticks
+from .metrics import collision_table, find_collisions, truth_collision_table
+from .model import (
+    I_LIMITED_AXIS_TICKS,
+    I_RAIL_FAULTS,
+    I_SENSOR_FAULTS,
+    I_STATUS,
+    build_model,
+    initial_bodies,
+    make_data,
+)
+from .truth import TruthResult, simulate_truth
+
+__all__ = ["run", "RunResult", "preroll_ticks"]
+
+CHUNK_TICKS = 8192
+
+
+@dataclass
+class RunResult:
+    """Everything one run produced.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    series : dict of str -> ndarray
+        The logged time series, one array per column of
+        :data:`spacehil.loop.COLUMNS` (units in the names).
+    summary : dict
+        ``collisions``, ``truth.collisions``, counters, status, version.
+    truth : TruthResult or None
+    """
+
+    scenario: Scenario
+    series: dict[str, np.ndarray]
+    summary: dict[str, Any]
+    truth: TruthResult | None = None
+    log: np.ndarray = field(default=None, repr=False)
+
+    def save(self, out_dir: str | Path, plots: bool = True) -> Path:
+        """Write ``summary.json``, ``timeseries.parquet`` and (optionally) PNG plots."""
+        from .results import save_result
+
+        return save_result(self, out_dir, plots=plots)
+
+
+def preroll_ticks(sc: Scenario) -> int:
+    """Length of the pre-roll: a 0.2 s velocity ramp, then at least 0.2 s (and
+    the delays plus 30 servo time constants) of steady following."""
+    dt = sc.sample_time_s
+    lag = max(sc.robot.servo_time_constant_s, sc.rail.time_constant_s)
+    delay = max(sc.robot.transport_delay_s, sc.rail.transport_delay_s)
+    settle = max(delay + 30.0 * lag, 0.2)
+    return 2 * int(math.ceil(settle / dt))
+
+
+def _compile_notice(quiet: bool) -> threading.Timer | None:
+    """Say so when the compiled code takes a while to load (i.e. is being built)."""
+    if quiet:
+        return None
+    timer = threading.Timer(
+        1.5,
+        lambda: print(
+            "spacehil: compiling the tick (first run after installation only; "
+            "cached afterwards) ...",
+            file=sys.stderr,
+            flush=True,
+        ),
+    )
+    timer.daemon = True
+    timer.start()
+    return timer
+
+
+def run(
+    scenario: Scenario | str | Path,
+    strategy: str | None = None,
+    *,
+    truth: bool = True,
+    quiet: bool = True,
+    **updates: Any,
+) -> RunResult:
+    """Run the HIL loop (and the ground truth) on a scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario or path to a TOML file
+    strategy : str, optional
+        Overrides ``scenario.strategy``.
+    truth : bool
+        Also simulate the ground truth (default True).
+    quiet : bool
+        If False, say when the compiled code is built for the first time.
+    **updates
+        Dotted-path overrides, e.g. ``**{"robot.transport_delay_s": 0.0}``.
+
+    Raises
+    ------
+    spacehil.errors.ConfigError
+        Before the first tick, for an invalid scenario.
+    spacehil.errors.RunFault
+        When the loop stops at a fault (unreachable pose, joint limit, ...);
+        ``exc.partial`` is a RunResult of everything computed until then.
+    """
+    sc = load_scenario(scenario) if not isinstance(scenario, Scenario) else scenario
+    if strategy is not None:
+        updates = {"strategy": strategy, **updates}
+    if updates:
+        sc = sc.with_updates(**updates)
+    m = build_model(sc)
+    d = make_data(sc, m)
+    notice = _compile_notice(quiet)
+    st = preroll(m, d, preroll_ticks(sc))
+    t_wall = time.perf_counter()
+    if st != 0:
+        raise RunFault(
+            f"pre-roll: {STATUS_MESSAGES.get(st, st)} (the initial pose cannot be rendered; "
+            "check lab.sensor_position_m, rail and initial.tool_position_m)",
+            tick=-1,
+        )
+    n = sc.n_ticks
+    log = np.full((n, N_COLUMNS), np.nan)
+    rng = np.random.default_rng(sc.seed)
+    done = 0
+    fault = 0
+    if notice is not None:  # the first chunk compiles run_ticks (if not cached)
+        run_ticks(m, make_data(sc, m), np.zeros((0, 6)), log[:0])
+        notice.cancel()
+    while done < n:
+        c = min(CHUNK_TICKS, n - done)
+        noise = rng.standard_normal((c, 6))
+        k = int(run_ticks(m, d, noise, log[done : done + c]))
+        done += k
+        if k < c:
+            fault = int(d.ints[I_STATUS])
+            break
+    loop_wall = time.perf_counter() - t_wall
+    n_rows = done + (1 if fault else 0)
+    log = log[:n_rows]
+    series = {name: log[:, i] for i, name in enumerate(COLUMNS)}
+
+    tr = None
+    if truth:
+        tr = simulate_truth(
+            m,
+            initial_bodies(sc),
+            sc.duration_s,
+            method=sc.truth.method,
+            rtol=sc.truth.rtol,
+            atol=sc.truth.atol,
+        )
+    summary = summarize(sc, series, tr, d, fault, done, loop_wall)
+    result = RunResult(scenario=sc, series=series, summary=summary, truth=tr, log=log)
+    if fault and fault not in SAFETY_STOPS:
+        raise RunFault(
+            f"tick {done} (t = {done * sc.sample_time_s:.3f} s): "
+            f"{STATUS_MESSAGES.get(fault, fault)}",
+            tick=done,
+            partial=result,
+        )
+    return result
+
+
+def _v0(sc: Scenario) -> float:
+    return float(np.linalg.norm(sc.initial.relative_velocity_mps))
+
+
+def _stack(series: dict[str, np.ndarray], names: tuple[str, ...]) -> np.ndarray:
+    return np.stack([series[n] for n in names], axis=1)
+
+
+def summarize(sc, series, tr, d, fault: int, done: int, loop_wall: float) -> dict:
+    """The ``summary.json`` content of a run."""
+    v0 = _v0(sc)
+    rendered = find_collisions(
+        series["t_s"],
+        series["in_contact"],
+        _stack(series, ("mea_Fx_N", "mea_Fy_N", "mea_Fz_N")),
+        _stack(series, ("des_vx_mps", "des_vy_mps", "des_vz_mps")),
+        sc.detection.force_off_N,
+        v0,
+        force_true=_stack(series, ("true_Fx_N", "true_Fy_N", "true_Fz_N")),
+    )
+    truth_coll = truth_collision_table(tr.collisions, v0) if tr is not None else []
+    summary: dict[str, Any] = {
+        "software": {"name": "spacehil", "version": __version__},
+        "scenario": sc.model_dump(mode="json"),
+        "strategy": sc.strategy,
+        "status": STATUS_MESSAGES.get(fault, str(fault)) if fault else "ok",
+        "stopped_early": bool(fault),
+        "ticks": done,
+        "duration_s": done * sc.sample_time_s,
+        "loop_wall_s": loop_wall,
+        "initial_speed_mps": v0,
+        "counters": {
+            "sensor_faults": int(d.ints[I_SENSOR_FAULTS]),
+            "axis_limited_ticks": int(d.ints[I_LIMITED_AXIS_TICKS]),
+            "rail_faults": int(d.ints[I_RAIL_FAULTS]),
+        },
+        "collisions": rendered,
+        "truth": {"collisions": truth_coll} if tr is not None else None,
+        "comparison": collision_table(rendered, truth_coll) if tr is not None else [],
+    }
+    if len(series["E_port_J"]):
+        summary["energy"] = {
+            "E_port_final_J": float(series["E_port_J"][-1]),
+            "kinetic_energy_initial_J": float(series["kinetic_energy_J"][0]),
+            "kinetic_energy_final_J": float(series["kinetic_energy_J"][-1]),
+            "truth_kinetic_energy_final_J": (
+                float(tr.kinetic_energy_J[min(done, len(tr.kinetic_energy_J)) - 1])
+                if tr is not None and done > 0
+                else None
+            ),
+        }
+    return summary

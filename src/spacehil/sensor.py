@@ -1,0 +1,81 @@
+"""Six-axis force/torque sensor model.
+
+The measured wrench ``(F_mea, M_mea)`` of the true contact wrench ``w``, per
+channel ``j`` (3 forces [N], then 3 moments [N m], sensor frame), in the order
+the signal travels:
+
+1. transport delay of ``d_s`` ticks: ``u[k] = w[k - d_s]`` (ring buffer);
+2. first-order lag with time constant ``tau_m`` (the measurement delay that
+   Eq. 10 compensates), discretised exactly for a zero-order-held input:
+   ``y[k] = y[k-1] + beta (u[k] - y[k-1])``, ``beta = 1 - exp(-T/tau_m)``
+   (``beta = 1`` for ``tau_m = 0``);
+3. bias and Gaussian noise: ``z = y + b + sigma n``, ``n ~ N(0, 1)`` drawn
+   from a seeded generator outside the kernel and passed in per tick;
+4. saturation at ``+-s`` (``s = inf`` for none);
+5. quantisation to multiples of ``q`` (``q = 0`` for none).
+
+``sensor_measure`` is real-time safe (no allocation), called every tick.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+__all__ = ["lag_coefficient", "sensor_measure"]
+
+
+def lag_coefficient(time_constant_s: float, dt: float) -> float:
+    """``beta = 1 - exp(-T/tau)`` of an exactly discretised first-order lag (1 for tau = 0)."""
+    if time_constant_s <= 0.0:
+        return 1.0
+    return 1.0 - math.exp(-dt / time_constant_s)
+
+
+@njit(cache=True)
+def sensor_measure(w_true, buf, head, filt, beta, noise, sigma, bias, saturation, quantum, out):
+    """One sample of the F/T sensor (module docstring, steps 1-5).
+
+    Parameters
+    ----------
+    w_true : 6-tuple
+        True wrench ``(F, M)`` at this tick, sensor frame.
+    buf : (d_s + 1, 6) array
+        Transport-delay ring buffer (state); ``head`` is the slot written now.
+    filt : (6,) array
+        Lag filter state ``y`` (updated in place).
+    beta : float
+        Lag coefficient (``lag_coefficient``).
+    noise : (6,) array
+        Standard normal draws for this tick.
+    sigma, bias, saturation, quantum : (6,) arrays
+        Noise standard deviation, bias, saturation level, quantum per channel.
+    out : (6,) array
+        Measured wrench (written).
+
+    Returns
+    -------
+    int
+        The next ring-buffer head.
+    """
+    n = buf.shape[0]
+    for j in range(6):
+        buf[head, j] = w_true[j]
+    # oldest sample = the one written n-1 ticks ago = slot (head + 1) mod n
+    old = (head + 1) % n
+    for j in range(6):
+        u = buf[old, j]
+        y = filt[j] + beta * (u - filt[j])
+        filt[j] = y
+        z = y + bias[j] + sigma[j] * noise[j]
+        s = saturation[j]
+        if z > s:
+            z = s
+        elif z < -s:
+            z = -s
+        qj = quantum[j]
+        if qj > 0.0:
+            z = qj * math.floor(z / qj + 0.5)
+        out[j] = z
+    return old

@@ -1,0 +1,258 @@
+"""Ground truth: what would happen in space (SPEC §7).
+
+The same two satellites and the same contact law as the testbed, with no
+robot, no sensor and no delay, integrated by scipy's adaptive ``solve_ivp``
+(DOP853 by default, ``rtol = 1e-10``) on the 26 states of both bodies. Contact
+start and end are located exactly as terminal events on the penetration of
+each face, and the integration restarts there, so no step straddles the kink
+of the force law.
+
+The right-hand side reuses the compiled kernels of :mod:`spacehil.dynamics`
+and :mod:`spacehil.contact` (one implementation of the physics); what is
+independent is the integrator and the event location. Its per-collision
+rebound speeds are the reference every strategy is judged against.
+
+Not real-time safe (offline reference).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+from scipy.integrate import solve_ivp
+from scipy.optimize import minimize_scalar
+
+from .contact import contact_wrench
+from .dynamics import (
+    SERVICER,
+    TARGET,
+    body_derivative,
+    body_row,
+    sensor_pose,
+    tool_relative_state,
+    wrench_about_com,
+)
+from .math3d import dot, scale, sub
+
+__all__ = ["TruthResult", "simulate_truth", "truth_derivative", "Collision"]
+
+
+@njit(cache=True)
+def truth_derivative(y, mass, inertia, inertia_inv, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool, faces):
+    """``dy/dt`` of both satellites (26 states) under the contact wrench."""
+    bodies = y.reshape(2, 13)
+    R_S_tool, p_S, v_S, w_S = tool_relative_state(bodies, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool)
+    F_S, M_S, pen = contact_wrench(faces, p_S, v_S)
+    R_N_S, p_N_S = sensor_pose(bodies, R_tc_S, p_tc_S)
+    bt = bodies[TARGET]
+    bs = bodies[SERVICER]
+    F_t, tau_t = wrench_about_com(F_S, M_S, R_N_S, p_N_S, (bt[0], bt[1], bt[2]))
+    F_s, tau_s = wrench_about_com(
+        scale(-1.0, F_S), scale(-1.0, M_S), R_N_S, p_N_S, (bs[0], bs[1], bs[2])
+    )
+    out = np.empty(26)
+    xt = body_row(bodies, TARGET)
+    xs = body_row(bodies, SERVICER)
+    dt_ = body_derivative(xt, F_t, tau_t, mass, inertia, inertia_inv, TARGET)
+    ds_ = body_derivative(xs, F_s, tau_s, mass, inertia, inertia_inv, SERVICER)
+    for j in range(13):
+        out[j] = dt_[j]
+        out[13 + j] = ds_[j]
+    return out
+
+
+@njit(cache=True)
+def _port_state(y, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool, faces):
+    """Tool position/velocity (sensor frame), wrench and penetration per face."""
+    bodies = y.reshape(2, 13)
+    R_S_tool, p_S, v_S, w_S = tool_relative_state(bodies, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool)
+    F_S, M_S, pen = contact_wrench(faces, p_S, v_S)
+    out = np.empty(12 + faces.shape[0])
+    for j in range(3):
+        out[j] = p_S[j]
+        out[3 + j] = v_S[j]
+        out[6 + j] = F_S[j]
+        out[9 + j] = M_S[j]
+    for f in range(faces.shape[0]):
+        n = (faces[f, 3], faces[f, 4], faces[f, 5])
+        out[12 + f] = -dot(sub(p_S, (faces[f, 0], faces[f, 1], faces[f, 2])), n)
+    return out
+
+
+@dataclass
+class Collision:
+    """One contact interval of the ground truth."""
+
+    t_start_s: float
+    t_end_s: float
+    speed_in_mps: float
+    speed_out_mps: float
+    peak_force_N: float
+    face: int
+
+
+@dataclass
+class TruthResult:
+    """Ground truth sampled at the loop's ticks, plus exact collision records."""
+
+    t_s: np.ndarray
+    states: np.ndarray  # (n, 26)
+    tool_position_m: np.ndarray  # (n, 3) sensor frame
+    tool_velocity_mps: np.ndarray  # (n, 3)
+    force_N: np.ndarray  # (n, 3) sensor wrench force
+    moment_Nm: np.ndarray  # (n, 3)
+    kinetic_energy_J: np.ndarray  # (n,) in the system CoM frame
+    collisions: list[Collision] = field(default_factory=list)
+    n_rhs: int = 0
+
+
+def _relative_ke(y: np.ndarray, mass: np.ndarray, inertia: np.ndarray) -> float:
+    b = y.reshape(2, 13)
+    E = 0.0
+    for i in range(2):
+        w = b[i, 10:13]
+        E += 0.5 * mass[i] * float(b[i, 3:6] @ b[i, 3:6]) + 0.5 * float(w @ inertia[i] @ w)
+    vcm = (mass[0] * b[0, 3:6] + mass[1] * b[1, 3:6]) / mass.sum()
+    return E - 0.5 * mass.sum() * float(vcm @ vcm)
+
+
+def simulate_truth(
+    m,
+    bodies0: np.ndarray,
+    duration_s: float,
+    t_eval: np.ndarray | None = None,
+    method: str = "DOP853",
+    rtol: float = 1e-10,
+    atol: float = 1e-12,
+) -> TruthResult:
+    """Integrate the ideal two-satellite contact problem from ``bodies0``.
+
+    Parameters
+    ----------
+    m : spacehil.model.Model
+        Uses the satellites, the tool/sensor geometry and the contact faces.
+    bodies0 : (2, 13) array
+        Initial state (e.g. :func:`spacehil.model.initial_bodies`).
+    duration_s : float
+    t_eval : array, optional
+        Sample times (default: every ``m.dt``, like the loop's ticks).
+    method, rtol, atol : solve_ivp settings.
+    """
+    geom = (m.R_tc_S, m.p_tc_S, m.R_sc_tool, m.p_sc_tool)
+    faces = m.faces
+    nf = faces.shape[0]
+    if t_eval is None:
+        n = int(round(duration_s / m.dt))
+        t_eval = np.arange(n) * m.dt
+    counter = [0]
+
+    def rhs(t, y):
+        counter[0] += 1
+        return truth_derivative(y, m.mass, m.inertia, m.inertia_inv, *geom, faces)
+
+    def pen_of(y, f):
+        return _port_state(np.ascontiguousarray(y), *geom, faces)[12 + f]
+
+    y = bodies0.reshape(-1).astype(np.float64).copy()
+    t = 0.0
+    segments: list = []  # (t0, t1, sol, contact_face or -1)
+    p0 = _port_state(y, *geom, faces)[12:]
+    face = int(np.argmax(p0)) if np.max(p0) > 0 else -1
+    guard = 0
+    while t < duration_s - 1e-15 and guard < 100_000:
+        guard += 1
+        events = []
+        if face < 0:
+            for f in range(nf):
+                ev = lambda tt, yy, f=f: pen_of(yy, f)  # noqa: E731
+                ev.terminal = True
+                ev.direction = 1.0
+                events.append(ev)
+        else:
+            ev = lambda tt, yy, f=face: pen_of(yy, f)  # noqa: E731
+            ev.terminal = True
+            ev.direction = -1.0
+            events.append(ev)
+        max_step = np.inf if face < 0 else 0.01
+        sol = solve_ivp(
+            rhs,
+            (t, duration_s),
+            y,
+            method=method,
+            rtol=rtol,
+            atol=atol,
+            events=events,
+            dense_output=True,
+            max_step=max_step,
+        )
+        if sol.status < 0:
+            raise RuntimeError(f"ground truth integration failed at t = {t:.6g} s: {sol.message}")
+        segments.append((t, float(sol.t[-1]), sol.sol, face))
+        y = sol.y[:, -1].copy()
+        t = float(sol.t[-1])
+        if sol.status == 1:  # an event ended the segment
+            if face < 0:
+                hit = [i for i, te in enumerate(sol.t_events) if len(te)]
+                face = hit[0] if hit else -1
+            else:
+                face = -1
+        else:
+            break
+
+    # sample at the ticks, segment by segment (OdeSolution takes arrays)
+    t_eval = np.asarray(t_eval, dtype=np.float64)
+    states = np.empty((len(t_eval), 26))
+    filled = np.zeros(len(t_eval), dtype=bool)
+    for t0, t1, s, _ in segments:
+        sel = (~filled) & (t_eval >= t0) & (t_eval <= t1)
+        if np.any(sel):
+            states[sel] = s(t_eval[sel]).T
+            filled |= sel
+    if not np.all(filled):  # beyond the last segment (only after a failed integration)
+        states[~filled] = segments[-1][2](segments[-1][1])
+    port = np.array([_port_state(np.ascontiguousarray(s), *geom, faces) for s in states])
+    ke = np.array([_relative_ke(s, m.mass, m.inertia) for s in states])
+
+    collisions: list[Collision] = []
+    for t0, t1, s, f in segments:
+        if f < 0:
+            continue
+        ps0 = _port_state(np.ascontiguousarray(s(t0)), *geom, faces)
+        ps1 = _port_state(np.ascontiguousarray(s(t1)), *geom, faces)
+
+        def neg_force(tt, s=s):
+            port = _port_state(np.ascontiguousarray(s(tt)), *geom, faces)
+            return -float(np.linalg.norm(port[6:9]))
+
+        grid = np.linspace(t0, t1, 401)
+        vals = np.array([-neg_force(g) for g in grid])
+        i_max = int(np.argmax(vals))
+        lo, hi = grid[max(i_max - 1, 0)], grid[min(i_max + 1, len(grid) - 1)]
+        res = minimize_scalar(neg_force, bounds=(lo, hi), method="bounded", options={"xatol": 1e-9})
+        peak = max(float(vals[i_max]), float(-res.fun))
+        collisions.append(
+            Collision(
+                t_start_s=t0,
+                t_end_s=t1,
+                speed_in_mps=float(np.linalg.norm(ps0[3:6])),
+                speed_out_mps=float(np.linalg.norm(ps1[3:6])),
+                peak_force_N=peak,
+                face=f,
+            )
+        )
+    # the last segment may end inside a contact at the end of the run
+    if segments and segments[-1][3] >= 0 and segments[-1][1] >= duration_s - 1e-12:
+        collisions = collisions[:-1]
+    return TruthResult(
+        t_s=t_eval,
+        states=states,
+        tool_position_m=port[:, 0:3],
+        tool_velocity_mps=port[:, 3:6],
+        force_N=port[:, 6:9],
+        moment_Nm=port[:, 9:12],
+        kinetic_energy_J=ke,
+        collisions=collisions,
+        n_rhs=counter[0],
+    )
