@@ -31,7 +31,7 @@ from .robot.kinematics import (
     KR_QUANTEC_R2700_JOINT_LIMITS_RAD,
     check_spherical_wrist_dh,
 )
-from .sensor import lag_coefficient
+from .sensor import foh_lag_coefficients, lag_coefficient
 
 __all__ = [
     "Model",
@@ -90,7 +90,8 @@ Model = namedtuple(
         "rail_max",
         # contact and sensor
         "faces",
-        "sensor_beta",
+        "sensor_a",
+        "sensor_c1",
         "sensor_sigma",
         "sensor_bias",
         "sensor_saturation",
@@ -113,6 +114,7 @@ Data = namedtuple(
         "cmd_buf",  # (d+1, 7) command ring buffer (transport delay)
         "sensor_buf",  # (ds+1, 6) sensor transport-delay ring
         "sensor_filt",  # (6,) sensor lag state
+        "sensor_u_prev",  # (6,) sensor lag's previous input
         "w_mea",  # (6,) measured wrench of this tick
         "w_valid",  # (6,) last finite measured wrench
         "w_comp",  # (6,) compensated wrench (input to the dynamics)
@@ -212,7 +214,8 @@ def build_model(sc: Scenario) -> Model:
         rail_min=0.0,
         rail_max=float(sc.rail.length_m),
         faces=faces,
-        sensor_beta=float(lag_coefficient(s.time_constant_s, dt)),
+        sensor_a=float(foh_lag_coefficients(s.time_constant_s, dt)[0]),
+        sensor_c1=float(foh_lag_coefficients(s.time_constant_s, dt)[1]),
         sensor_sigma=sig,
         sensor_bias=np.array(list(s.bias_force_N) + list(s.bias_moment_Nm), dtype=np.float64),
         sensor_saturation=np.array([s.saturation_force_N] * 3 + [s.saturation_moment_Nm] * 3),
@@ -274,6 +277,7 @@ def make_data(sc: Scenario, m: Model) -> Data:
         cmd_buf=np.zeros((max(d_cmd, d_rail) + 1, 7)),
         sensor_buf=np.zeros((d_sen + 1, 6)),
         sensor_filt=np.zeros(6),
+        sensor_u_prev=np.zeros(6),
         w_mea=np.zeros(6),
         w_valid=np.zeros(6),
         w_comp=np.zeros(6),

@@ -5,13 +5,16 @@ channel ``j`` (3 forces [N], then 3 moments [N m], sensor frame), in the order
 the signal travels:
 
 1. transport delay of ``d_s`` ticks: ``u[k] = w[k - d_s]`` (ring buffer);
-2. first-order lag with time constant ``tau_m`` (the measurement delay that
-   Eq. 10 compensates), discretised exactly for a zero-order-held input:
-   ``y[k] = y[k-1] + beta (u[k] - y[k-1])``, ``beta = 1 - exp(-T/tau_m)``
-   (``beta = 1`` for ``tau_m = 0``);
+2. first-order lag ``tau_m dy/dt = u - y`` (the measurement delay that Eq. 10
+   compensates), discretised exactly for an input that varies linearly
+   between samples (first-order hold; the true contact force is continuous):
+   ``y[k] = a y[k-1] + (1 - a) u[k-1] + c1 (u[k] - u[k-1])`` with
+   ``a = exp(-T/tau_m)``, ``c1 = 1 - (1 - a) tau_m / T`` (``a = 0``, ``c1 = 1``
+   for ``tau_m = 0``). A ramp input is thus reproduced exactly, lag included;
 3. bias and Gaussian noise: ``z = y + b + sigma n``, ``n ~ N(0, 1)`` drawn
    from a seeded generator outside the kernel and passed in per tick;
-4. saturation at ``+-s`` (``s = inf`` for none);
+4. saturation at ``+-s`` (a non-finite value is passed on as it is, so the
+   loop sees and counts the fault rather than a plausible clamped value);
 5. quantisation to multiples of ``q`` (``q = 0`` for none).
 
 ``sensor_measure`` is real-time safe (no allocation), called every tick.
@@ -23,18 +26,32 @@ import math
 
 from numba import njit
 
-__all__ = ["lag_coefficient", "sensor_measure"]
+__all__ = ["lag_coefficient", "foh_lag_coefficients", "sensor_measure"]
 
 
 def lag_coefficient(time_constant_s: float, dt: float) -> float:
-    """``beta = 1 - exp(-T/tau)`` of an exactly discretised first-order lag (1 for tau = 0)."""
+    """``beta = 1 - exp(-T/tau)`` of a zero-order-hold discretised first-order lag (1 for tau = 0).
+
+    ``y[k] = y[k-1] + beta (u[k] - y[k-1])``: used for the servo lags, whose
+    input (the command) is held between ticks.
+    """
     if time_constant_s <= 0.0:
         return 1.0
     return 1.0 - math.exp(-dt / time_constant_s)
 
 
+def foh_lag_coefficients(time_constant_s: float, dt: float) -> tuple[float, float]:
+    """``(a, c1)`` of the first-order-hold discretised lag (module docstring, step 2)."""
+    if time_constant_s <= 0.0:
+        return 0.0, 1.0
+    a = math.exp(-dt / time_constant_s)
+    return a, 1.0 - (1.0 - a) * time_constant_s / dt
+
+
 @njit(cache=True)
-def sensor_measure(w_true, buf, head, filt, beta, noise, sigma, bias, saturation, quantum, out):
+def sensor_measure(
+    w_true, buf, head, filt, u_prev, a, c1, noise, sigma, bias, saturation, quantum, out
+):
     """One sample of the F/T sensor (module docstring, steps 1-5).
 
     Parameters
@@ -45,8 +62,10 @@ def sensor_measure(w_true, buf, head, filt, beta, noise, sigma, bias, saturation
         Transport-delay ring buffer (state); ``head`` is the slot written now.
     filt : (6,) array
         Lag filter state ``y`` (updated in place).
-    beta : float
-        Lag coefficient (``lag_coefficient``).
+    u_prev : (6,) array
+        The lag's previous input ``u[k-1]`` (updated in place).
+    a, c1 : float
+        Lag coefficients (:func:`foh_lag_coefficients`).
     noise : (6,) array
         Standard normal draws for this tick.
     sigma, bias, saturation, quantum : (6,) arrays
@@ -66,11 +85,14 @@ def sensor_measure(w_true, buf, head, filt, beta, noise, sigma, bias, saturation
     old = (head + 1) % n
     for j in range(6):
         u = buf[old, j]
-        y = filt[j] + beta * (u - filt[j])
+        y = a * filt[j] + (1.0 - a) * u_prev[j] + c1 * (u - u_prev[j])
+        u_prev[j] = u
         filt[j] = y
         z = y + bias[j] + sigma[j] * noise[j]
         s = saturation[j]
-        if z > s:
+        if not math.isfinite(z):
+            pass  # a fault is reported as it is, never hidden by the clamp
+        elif z > s:
             z = s
         elif z < -s:
             z = -s

@@ -1,0 +1,158 @@
+"""The HIL loop end to end: the paper's problem, zero-delay fidelity, faults."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import spacehil
+from spacehil.config import load_scenario
+from spacehil.errors import RunFault
+from spacehil.loop import N_COLUMNS, col, preroll, run_ticks
+from spacehil.model import I_SENSOR_FAULTS, build_model, make_data
+from spacehil.runner import preroll_ticks
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+ZERO_DELAY = {
+    "robot.transport_delay_s": 0.0,
+    "robot.servo_time_constant_s": 0.0,
+    "rail.transport_delay_s": 0.0,
+    "rail.time_constant_s": 0.0,
+    "sensor.time_constant_s": 0.0,
+    "sensor.noise_force_N": 0.0,
+    "sensor.noise_moment_Nm": 0.0,
+}
+
+
+@pytest.fixture(scope="module")
+def virtual_wall_none():
+    return spacehil.run(SCENARIOS / "virtual_wall.toml", "none")
+
+
+def test_uncompensated_loop_diverges_while_truth_decays(virtual_wall_none):
+    """Done-when of the testbed issue: with the default delays (4 ms + 8 ms
+    robot, 2 ms sensor) the rendered CoV is above 1 and rises for at least 4
+    collisions; the ground truth's CoV is below 1 and falls."""
+    rendered = [c["cov"] for c in virtual_wall_none.summary["collisions"]]
+    truth = [c["cov"] for c in virtual_wall_none.summary["truth"]["collisions"]]
+    assert len(rendered) >= 4 and len(truth) >= 4
+    assert all(c > 1.0 for c in rendered[:4]), rendered
+    assert all(b > a for a, b in zip(rendered[:4], rendered[1:4], strict=False)), rendered
+    assert all(c < 1.0 for c in truth), truth
+    assert all(b < a for a, b in zip(truth, truth[1:], strict=False)), truth
+    cof = [c["cof"] for c in virtual_wall_none.summary["collisions"]]
+    assert cof[1] > 1.0 and cof[3] > cof[1], cof
+    # the loop made energy: the port energy goes negative, the kinetic energy grows
+    s = virtual_wall_none.series
+    assert s["E_port_J"][-1] < 0.0
+    assert s["kinetic_energy_J"][-1] > 2.0 * s["kinetic_energy_J"][0]
+
+
+def test_zero_delay_loop_renders_the_ground_truth():
+    """With no delay, no lag and no noise the robot is exactly where the model
+    says, and the rendered rebounds match the ground truth's (symplectic
+    Euler at 1 ms against DOP853 at rtol 1e-10)."""
+    res = spacehil.run(SCENARIOS / "virtual_wall.toml", duration_s=8.0, **ZERO_DELAY)
+    s = res.series
+    for axis in "xyz":
+        err = np.abs(s[f"act_{axis}_m"] - s[f"des_{axis}_m"]).max()
+        assert err < 1e-12, f"robot pose {axis} differs from the model by {err:.2e} m"
+    verr = np.abs(s["act_vx_mps"] - s["des_vx_mps"]).max()
+    assert verr < 1e-6, f"robot velocity differs from the model by {verr:.2e} m/s"
+    rows = res.summary["comparison"]
+    assert len(rows) >= 3
+    for r in rows[:3]:
+        assert abs(r["cov"] - r["truth_cov"]) < 1e-3, f"collision {r['n']}: {r}"
+        assert r["peak_force_N"] == pytest.approx(r["truth_peak_force_N"], rel=2e-3)
+    assert res.summary["counters"]["axis_limited_ticks"] == 0
+
+
+def test_zero_delay_undamped_energy_is_kept():
+    res = spacehil.run(
+        SCENARIOS / "virtual_wall.toml",
+        duration_s=8.0,
+        **ZERO_DELAY,
+        **{"contact.damping_Ns_per_m": 0.0},
+    )
+    covs = [c["cov"] for c in res.summary["collisions"]]
+    assert len(covs) >= 3
+    np.testing.assert_allclose(covs, 1.0, atol=2e-3)
+
+
+def test_same_seed_same_run_other_seed_other_noise():
+    a = spacehil.run(SCENARIOS / "virtual_wall.toml", duration_s=1.0, truth=False)
+    b = spacehil.run(SCENARIOS / "virtual_wall.toml", duration_s=1.0, truth=False)
+    c = spacehil.run(SCENARIOS / "virtual_wall.toml", duration_s=1.0, truth=False, seed=99)
+    np.testing.assert_array_equal(a.log, b.log)
+    assert not np.array_equal(a.series["mea_Fx_N"], c.series["mea_Fx_N"])
+
+
+def test_nan_from_the_sensor_is_held_counted_and_never_reaches_the_dynamics():
+    sc = load_scenario(SCENARIOS / "virtual_wall.toml")
+    m = build_model(sc)
+    d = make_data(sc, m)
+    assert preroll(m, d, preroll_ticks(sc)) == 0
+    n = 1000
+    noise = np.zeros((n, 6))
+    noise[600:620, 0] = np.nan  # a burst of NaN on F_x during the first contact
+    noise[700, 4] = np.inf
+    log = np.full((n, N_COLUMNS), np.nan)
+    assert run_ticks(m, d, noise, log) == n
+    assert d.ints[I_SENSOR_FAULTS] == 21
+    assert np.all(np.isnan(log[600:620, col("mea_Fx_N")]))
+    comp = log[:, col("comp_Fx_N") : col("comp_Mz_Nm") + 1]
+    assert np.all(np.isfinite(comp)), "a non-finite wrench reached the dynamics"
+    # the held value is the last finite measurement
+    np.testing.assert_array_equal(comp[600:620], np.repeat(comp[599:600], 20, axis=0))
+    assert np.all(np.isfinite(d.bodies))
+
+
+def test_unreachable_pose_stops_the_run_with_everything_computed_so_far():
+    with pytest.raises(RunFault) as exc:
+        spacehil.run(
+            SCENARIOS / "virtual_wall.toml",
+            duration_s=20.0,
+            truth=False,
+            **{"initial.relative_velocity_mps": [0.0, 0.0, 0.4], "safety.max_speed_mps": 5.0},
+        )
+    err = exc.value
+    assert "IK" in str(err) or "joint limit" in str(err)
+    assert err.tick > 100
+    part = err.partial
+    assert part is not None and part.summary["status"] != "ok"
+    assert len(part.series["t_s"]) == err.tick + 1
+    assert np.all(np.isfinite(part.series["des_z_m"][: err.tick]))
+
+
+def test_unrenderable_initial_pose_fails_before_the_first_tick():
+    with pytest.raises(RunFault, match="pre-roll") as exc:
+        spacehil.run(
+            SCENARIOS / "virtual_wall.toml", truth=False, **{"lab.sensor_position_m": [8, 0, 6.0]}
+        )
+    assert exc.value.tick == -1
+
+
+def test_safety_stop_ends_the_run_gracefully():
+    res = spacehil.run(SCENARIOS / "virtual_wall.toml", **{"safety.max_force_N": 150.0})
+    assert res.summary["stopped_early"] is True
+    assert "safety stop" in res.summary["status"]
+    assert res.summary["duration_s"] < 20.0
+    assert np.nanmax(np.abs(res.series["mea_Fx_N"])) > 150.0
+
+
+def test_docking_offset_gives_moments_and_rotation():
+    res = spacehil.run(
+        SCENARIOS / "docking_2p2hz.toml",
+        duration_s=2.0,
+        truth=False,
+        **{"initial.tool_position_m": [-0.14, 0.05, 0.0], "sensor.noise_moment_Nm": 0.0},
+    )
+    s = res.series
+    Fx, Mz = s["true_Fx_N"], s["true_Mz_Nm"]
+    i = int(np.argmax(np.abs(Fx)))
+    assert abs(Fx[i]) > 50.0
+    # M = p x F about the sensor origin, contact point at y = 0.05 m
+    assert Mz[i] == pytest.approx(-s["act_y_m"][i] * Fx[i], rel=1e-6)
+    assert np.abs(s["des_wz_radps"]).max() > 1e-6, "an off-centre hit must spin the satellites"
