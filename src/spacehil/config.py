@@ -31,6 +31,7 @@ from pydantic import (
     model_validator,
 )
 
+from .compensation import strategy_names
 from .dynamics import check_inertia
 from .errors import ConfigError
 
@@ -47,6 +48,10 @@ __all__ = [
     "SensorConfig",
     "DetectionConfig",
     "SafetyConfig",
+    "CompensationConfig",
+    "LeadConfig",
+    "IdentificationConfig",
+    "PassivityConfig",
     "DynamicsConfig",
     "TruthConfig",
     "load_scenario",
@@ -55,7 +60,7 @@ __all__ = [
 ]
 
 #: Compensation strategies known to the loop (the "strategy" slot of the tick).
-STRATEGIES: tuple[str, ...] = ("none",)
+STRATEGIES: tuple[str, ...] = strategy_names()
 
 Vec3 = tuple[float, float, float]
 PosFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
@@ -250,6 +255,72 @@ class DetectionConfig(_Model):
         return self
 
 
+class LeadConfig(_Model):
+    """Measurement-delay compensation, Eq. 10 (see :mod:`spacehil.compensation.lead`)."""
+
+    time_constant_s: NonNegFloat | None = Field(
+        None, description="tau_m of the lead; default: sensor.time_constant_s"
+    )
+    lowpass_time_constant_s: NonNegFloat = Field(
+        0.001, description="first-order low-pass after the lead (0 = off)"
+    )
+
+
+class IdentificationConfig(_Model):
+    """Online contact identification, Eq. 16-22 (see :mod:`spacehil.compensation.identification`)."""
+
+    method: Literal["sage_husa", "rls"] = "sage_husa"
+    increment_ticks: Annotated[int, Field(ge=1, le=1000)] = 20
+    forgetting_factor: Annotated[float, Field(ge=0.9, lt=1.0)] = 0.98
+    initial_stiffness_N_per_m: NonNegFloat = 50_000.0
+    initial_damping_Ns_per_m: Finite = 0.0
+    initial_stiffness_std_N_per_m: PosFloat = 50_000.0
+    initial_damping_std_Ns_per_m: PosFloat = 500.0
+    process_noise_stiffness_N_per_m: NonNegFloat = 5.0
+    process_noise_damping_Ns_per_m: NonNegFloat = 0.1
+    initial_measurement_noise_N: PosFloat | None = Field(
+        None, description="initial sqrt(R) of Eq. 22 [N]; default: the floor"
+    )
+    min_measurement_noise_N: PosFloat | None = Field(
+        None,
+        description="floor of sqrt(R) [N]; default sqrt(2) * sensor.noise_force_N "
+        "(an increment holds two independent noise samples), at least 0.5 N (R must also "
+        "cover the misfit of the linear Eq. 21 to a Step-law contact, or it collapses on "
+        "locally good fits and the estimate chases local behaviour)",
+    )
+    contact_start: Literal["carry", "reset"] = "carry"
+    max_damping_Ns_per_m: PosFloat = 10_000.0
+    min_dp_m: NonNegFloat = 1e-6
+    min_dv_mps: NonNegFloat = 1e-5
+    rls_trace_max: PosFloat = 1e12
+
+
+class PassivityConfig(_Model):
+    """Passivity observer/controller guards, Eq. 8-15 (see :mod:`spacehil.compensation.passivity`)."""
+
+    min_speed_mps: PosFloat = Field(1e-5, description="v_eps: no controller force below it")
+    min_axis_share: Annotated[float, Field(ge=0.0, le=0.5)] = Field(
+        0.1, description="an axis with a smaller share of ||F_s|| takes no part in Eq. 11-13"
+    )
+    max_force_N: PosFloat = Field(20.0, description="absolute part of the controller force bound")
+    max_force_ratio: Annotated[float, Field(ge=1.0, le=100.0)] = Field(
+        1.5, description="relative part: the bound is max(max_force_N, ratio ||F_ek||)"
+    )
+
+
+class CompensationConfig(_Model):
+    """Parameters of the compensation blocks (used by the strategies that switch them on)."""
+
+    zero_wrench_out_of_contact: bool = Field(
+        True,
+        description="every strategy but 'none' gives the dynamics no wrench out of contact "
+        "(sensor noise and bias must not push the satellites between collisions)",
+    )
+    lead: LeadConfig = LeadConfig()
+    identification: IdentificationConfig = IdentificationConfig()
+    passivity: PassivityConfig = PassivityConfig()
+
+
 class SafetyConfig(_Model):
     """Safety stop of the test, as on the real testbed (the paper stops diverging runs).
 
@@ -295,6 +366,7 @@ class Scenario(_Model):
     sensor: SensorConfig = SensorConfig()
     detection: DetectionConfig = DetectionConfig()
     safety: SafetyConfig = SafetyConfig()
+    compensation: CompensationConfig = CompensationConfig()
     dynamics: DynamicsConfig = DynamicsConfig()
     truth: TruthConfig = TruthConfig()
 

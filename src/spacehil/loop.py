@@ -35,6 +35,9 @@ import math
 import numpy as np
 from numba import njit
 
+from .compensation.chain import compensate
+from .compensation.identification import ID_UPDATED
+from .compensation.passivity import PO_AT_BOUND, PO_DAMPING, PO_DEFICIT, PO_E_OBS, PO_E_PC
 from .contact import contact_wrench
 from .dynamics import kinetic_energy, step_two_bodies, tool_relative_state
 from .facility import robot_tool_state, servo_response
@@ -132,6 +135,11 @@ COLUMNS: tuple[str, ...] = (
     "q1_rad", "q2_rad", "q3_rad", "q4_rad", "q5_rad", "q6_rad", "rail_m",
     "q1_cmd_rad", "q2_cmd_rad", "q3_cmd_rad", "q4_cmd_rad", "q5_cmd_rad", "q6_cmd_rad",
     "rail_cmd_m",
+    # compensation chain
+    "lead_Fx_N", "lead_Fy_N", "lead_Fz_N", "lead_Mx_Nm", "lead_My_Nm", "lead_Mz_Nm",
+    "k_hat_N_per_m", "c_hat_Ns_per_m", "c_used_Ns_per_m", "id_updated",
+    "E_obs_J", "pc_deficit_J", "E_pc_J", "pc_damping_Ns_per_m", "pc_at_bound",
+    "pc_Fx_N", "pc_Fy_N", "pc_Fz_N",
 )  # fmt: skip
 N_COLUMNS = len(COLUMNS)
 _IDX = {name: i for i, name in enumerate(COLUMNS)}
@@ -155,6 +163,17 @@ C_E_ACT = _IDX["E_port_act_J"]
 C_KE = _IDX["kinetic_energy_J"]
 C_Q = _IDX["q1_rad"]
 C_QCMD = _IDX["q1_cmd_rad"]
+C_LEAD = _IDX["lead_Fx_N"]
+C_KHAT = _IDX["k_hat_N_per_m"]
+C_CHAT = _IDX["c_hat_Ns_per_m"]
+C_CUSED = _IDX["c_used_Ns_per_m"]
+C_IDUPD = _IDX["id_updated"]
+C_EOBS = _IDX["E_obs_J"]
+C_DEF = _IDX["pc_deficit_J"]
+C_EPC = _IDX["E_pc_J"]
+C_PCD = _IDX["pc_damping_Ns_per_m"]
+C_PCB = _IDX["pc_at_bound"]
+C_PCF = _IDX["pc_Fx_N"]
 
 
 @njit(cache=True)
@@ -371,21 +390,24 @@ def tick(m, d, noise, row):
             d.w_valid[j] = d.w_mea[j]
     else:
         d.ints[I_SENSOR_FAULTS] += 1
-    # 3. contact gate with hysteresis on ||F||
+    # 3. contact gate with hysteresis on ||F_mea||
     f_mag = math.sqrt(d.w_valid[0] ** 2 + d.w_valid[1] ** 2 + d.w_valid[2] ** 2)
+    started = False
     if d.ints[I_IN_CONTACT] == 0:
         if f_mag > m.force_on:
             d.ints[I_IN_CONTACT] = 1
+            started = True
     elif f_mag < m.force_off:
         d.ints[I_IN_CONTACT] = 0
-    # 4. compensation slot: "none" passes the measured wrench straight through
-    for j in range(6):
-        d.w_comp[j] = d.w_valid[j]
-    # 5. port bookkeeping (Eq. 7): power = F.v_tip + M_tip.omega, with the
-    #    moment taken about the tip (the velocity's point)
+    in_contact = d.ints[I_IN_CONTACT] == 1
+    # port state of the dynamics model at tick k (before its step): v_des
     R_des, p_des, v_des, w_des = tool_relative_state(
         d.bodies, m.R_tc_S, m.p_tc_S, m.R_sc_tool, m.p_sc_tool
     )
+    # 4. compensation slot: the strategy's blocks (Eq. 10, 16-22, 8-15)
+    c_used = compensate(m, d, p_act, v_act, p_des, v_des, in_contact, started)
+    # 5. port bookkeeping (Eq. 7): power = F.v_tip + M_tip.omega, with the
+    #    moment taken about the tip (the velocity's point)
     F_c = (d.w_comp[0], d.w_comp[1], d.w_comp[2])
     M_c_tip = sub((d.w_comp[3], d.w_comp[4], d.w_comp[5]), cross(p_des, F_c))
     d.floats[F_E_PORT] += (dot(F_c, v_des) + dot(M_c_tip, w_des)) * dt
@@ -406,6 +428,19 @@ def tick(m, d, noise, row):
     row[C_KE] = relative_kinetic_energy(d.bodies, m.mass, m.inertia)
     for j in range(7):
         row[C_Q + j] = d.q_act[j]
+    for j in range(6):
+        row[C_LEAD + j] = d.w_lead[j]
+    row[C_KHAT] = d.id_X[0]
+    row[C_CHAT] = d.id_X[1]
+    row[C_CUSED] = c_used
+    row[C_IDUPD] = d.id_s[ID_UPDATED]
+    row[C_EOBS] = d.po[PO_E_OBS]
+    row[C_DEF] = d.po[PO_DEFICIT]
+    row[C_EPC] = d.po[PO_E_PC]
+    row[C_PCD] = d.po[PO_DAMPING]
+    row[C_PCB] = d.po[PO_AT_BOUND]
+    for j in range(3):
+        row[C_PCF + j] = d.w_comp[j] - d.w_lead[j]
     if f_mag > m.safety_force:
         return STATUS_SAFETY_FORCE
     # 6. free-floating dynamics of both satellites (Eq. 3-6)

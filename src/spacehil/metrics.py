@@ -25,7 +25,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["find_collisions", "collision_table", "truth_collision_table", "contact_intervals"]
+__all__ = [
+    "find_collisions",
+    "collision_table",
+    "truth_collision_table",
+    "contact_intervals",
+    "identification_summary",
+    "contact_frequency",
+]
 
 
 def contact_intervals(in_contact: np.ndarray) -> list[tuple[int, int]]:
@@ -79,6 +86,8 @@ def find_collisions(
         i_in = max(i_in, 0)
         i_out = min(e, len(t_s) - 1)
         rec = {
+            "i_start": int(s),
+            "i_end": int(i_out),
             "t_start_s": float(t_s[s]),
             "t_end_s": float(t_s[i_out]),
             "speed_in_mps": float(speed[i_in]),
@@ -141,3 +150,51 @@ def collision_table(rendered: list[dict], truth: list[dict]) -> list[dict]:
             }
         )
     return rows
+
+
+def contact_frequency(stiffness_N_per_m: float, m_s: float, m_t: float) -> float:
+    """Contact frequency of Eq. 25, ``f = sqrt(k / m_e) / (2 pi)``, ``m_e = m_s m_t/(m_s + m_t)``."""
+    m_e = m_s * m_t / (m_s + m_t)
+    return float(np.sqrt(max(stiffness_N_per_m, 0.0) / m_e) / (2.0 * np.pi))
+
+
+def identification_summary(
+    collisions: list[dict],
+    k_hat: np.ndarray,
+    c_hat: np.ndarray,
+    updated: np.ndarray,
+    m_s: float,
+    m_t: float,
+    k_ref: float,
+) -> dict:
+    """Statistics of the identified contact parameters (paper §4, Eq. 25-26).
+
+    One sample per collision: the estimate at the collision's end (the
+    identification "every time" of Eq. 26). Mean and population standard
+    deviation (Eq. 26) of stiffness and damping; the largest relative
+    stiffness error against ``k_ref`` (the scenario's stiffness); the fraction
+    of identifier updates whose raw damping estimate was negative (the
+    projected value handed to the controller never is); the contact frequency
+    of Eq. 25 from the mean stiffness.
+    """
+    ks = np.array([k_hat[c["i_end"]] for c in collisions], dtype=np.float64)
+    cs = np.array([c_hat[c["i_end"]] for c in collisions], dtype=np.float64)
+    upd = np.asarray(updated) > 0.5
+    if len(ks) == 0:
+        return {"n_collisions": 0}
+    k_mean = float(ks.mean())
+    return {
+        "n_collisions": len(ks),
+        "stiffness_per_collision_N_per_m": ks.tolist(),
+        "damping_per_collision_Ns_per_m": cs.tolist(),
+        "stiffness_mean_N_per_m": k_mean,
+        "stiffness_std_N_per_m": float(np.sqrt(np.mean((ks - k_mean) ** 2))),
+        "stiffness_max_rel_error": float(np.max(np.abs(ks - k_ref)) / k_ref),
+        "damping_mean_Ns_per_m": float(cs.mean()),
+        "damping_std_Ns_per_m": float(np.sqrt(np.mean((cs - cs.mean()) ** 2))),
+        "negative_damping_fraction": float(np.mean(np.asarray(c_hat)[upd] < 0.0))
+        if upd.any()
+        else 0.0,
+        "updates": int(upd.sum()),
+        "contact_frequency_Hz": contact_frequency(k_mean, m_s, m_t),
+    }

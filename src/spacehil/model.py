@@ -22,6 +22,9 @@ from collections import namedtuple
 import numpy as np
 
 from .config import Scenario, deg
+from .compensation import get_strategy
+from .compensation.identification import ID_R, ID_STATE_SIZE, RLS, SAGE_HUSA
+from .compensation.passivity import PO_STATE_SIZE
 from .contact import two_faces
 from .dynamics import SERVICER, TARGET
 from .math3d import mat_from_array, rpy_to_mat, tf_inv
@@ -38,7 +41,6 @@ __all__ = [
     "Data",
     "build_model",
     "make_data",
-    "STRATEGY_CODES",
     "I_TICK",
     "I_CMD_HEAD",
     "I_SENSOR_HEAD",
@@ -51,8 +53,6 @@ __all__ = [
     "F_E_PORT_ACT",
 ]
 
-#: Integer code of each strategy inside the compiled tick.
-STRATEGY_CODES = {"none": 0}
 INTEGRATOR_CODES = {"symplectic_euler": 0, "rk4": 1}
 
 Model = namedtuple(
@@ -60,7 +60,6 @@ Model = namedtuple(
     [
         "dt",
         "integrator",
-        "strategy",
         # satellites
         "mass",
         "inertia",
@@ -100,6 +99,25 @@ Model = namedtuple(
         "force_off",
         "safety_force",
         "safety_speed",
+        # compensation chain (spacehil.compensation.chain)
+        "comp_lead",
+        "comp_ident",
+        "comp_po",
+        "po_split",
+        "po_interval",
+        "comp_gate",
+        "lead_gain",
+        "lead_beta",
+        "id_lag",
+        "id_ip",
+        "id_X0",
+        "id_P0",
+        "id_Q",
+        "id_c_max",
+        "pc_v_eps",
+        "pc_share_min",
+        "pc_F_max",
+        "pc_ratio",
     ],
 )
 Model.__doc__ = """Parameters of one testbed run (see module docstring). Units SI."""
@@ -122,6 +140,15 @@ Data = namedtuple(
         "ik_ok",  # (8,) int64 validity of each branch
         "q_sel",  # (6,) selected IK solution
         "bodies_tmp",  # (2, 13) scratch for the pre-roll extrapolation
+        "w_lead",  # (6,) wrench after Eq. 10 (F_s, M_s)
+        "lead_prev",  # (6,) previous measured wrench (lead state)
+        "lead_lp",  # (6,) lead low-pass state
+        "id_X",  # (2,) identified [k_d, c_d]
+        "id_P",  # (2, 2) its covariance
+        "id_s",  # identifier scalar state (compensation.identification.ID_*)
+        "id_zi",  # (6, 2) replica sensor-lag states of p, v
+        "id_buf",  # (n+1, 9) ring of F_mea and lagged p, v
+        "po",  # passivity observer/controller state (compensation.passivity.PO_*)
         "ints",  # int64 counters, I_* indices
         "floats",  # float64 accumulators, F_* indices
     ],
@@ -150,6 +177,55 @@ def _R(rpy_deg) -> tuple:
 
 def _p(v) -> tuple:
     return tuple(float(x) for x in v)
+
+
+def _compensation_params(sc: Scenario) -> dict:
+    """Model fields of the compensation chain, from the strategy and its config."""
+    dt = sc.sample_time_s
+    st = get_strategy(sc.strategy)
+    cc = sc.compensation
+    tau_m = cc.lead.time_constant_s
+    if tau_m is None:
+        tau_m = sc.sensor.time_constant_s
+    idc = cc.identification
+    # five time constants of the replica lag
+    settle_ticks = math.ceil(5.0 * tau_m / dt)
+    b = idc.forgetting_factor
+    ip = np.array(
+        [
+            {"sage_husa": SAGE_HUSA, "rls": RLS}[idc.method],
+            idc.increment_ticks,
+            b,
+            _r_min(sc) ** 2,
+            1.0 if idc.contact_start == "reset" else 0.0,
+            idc.min_dp_m,
+            idc.min_dv_mps,
+            idc.rls_trace_max,
+            settle_ticks,
+        ]
+    )
+    return dict(
+        comp_lead=bool(st.lead),
+        comp_ident=bool(st.identification),
+        comp_po=bool(st.passivity),
+        po_split=bool(st.elastic_split),
+        po_interval=bool(st.interval_observer),
+        comp_gate=bool(st.name != "none" and cc.zero_wrench_out_of_contact),
+        lead_gain=float(tau_m / dt),
+        lead_beta=float(lag_coefficient(cc.lead.lowpass_time_constant_s, dt)),
+        id_lag=np.array(foh_lag_coefficients(tau_m, dt)),
+        id_ip=ip,
+        id_X0=np.array([idc.initial_stiffness_N_per_m, idc.initial_damping_Ns_per_m]),
+        id_P0=np.array([idc.initial_stiffness_std_N_per_m**2, idc.initial_damping_std_Ns_per_m**2]),
+        id_Q=np.array(
+            [idc.process_noise_stiffness_N_per_m**2, idc.process_noise_damping_Ns_per_m**2]
+        ),
+        id_c_max=float(idc.max_damping_Ns_per_m),
+        pc_v_eps=float(cc.passivity.min_speed_mps),
+        pc_share_min=float(cc.passivity.min_axis_share),
+        pc_F_max=float(cc.passivity.max_force_N),
+        pc_ratio=float(cc.passivity.max_force_ratio),
+    )
 
 
 def build_model(sc: Scenario) -> Model:
@@ -182,7 +258,6 @@ def build_model(sc: Scenario) -> Model:
     return Model(
         dt=float(dt),
         integrator=int({"symplectic_euler": 0, "rk4": 1}[sc.dynamics.integrator]),
-        strategy=int(STRATEGY_CODES[sc.strategy]),
         mass=np.array([sc.target.mass_kg, sc.servicer.mass_kg]),
         inertia=inertia,
         inertia_inv=np.linalg.inv(inertia),
@@ -224,6 +299,7 @@ def build_model(sc: Scenario) -> Model:
         force_off=float(sc.detection.force_off_N),
         safety_force=float(sc.safety.max_force_N),
         safety_speed=float(sc.safety.max_speed_mps),
+        **_compensation_params(sc),
     )
 
 
@@ -260,6 +336,21 @@ def initial_bodies(sc: Scenario) -> np.ndarray:
     return bodies
 
 
+def _r_min(sc: Scenario) -> float:
+    """Floor of the identifier's measurement noise std [N] (see config)."""
+    idc = sc.compensation.identification
+    if idc.min_measurement_noise_N is not None:
+        return idc.min_measurement_noise_N
+    return max(math.sqrt(2.0) * sc.sensor.noise_force_N, 0.5)
+
+
+def _id_state(sc: Scenario) -> np.ndarray:
+    s = np.zeros(ID_STATE_SIZE)
+    r0 = sc.compensation.identification.initial_measurement_noise_N
+    s[ID_R] = (r0 if r0 is not None else _r_min(sc)) ** 2
+    return s
+
+
 def make_data(sc: Scenario, m: Model) -> Data:
     """Preallocated state for a run of ``sc`` (robot placed by :func:`spacehil.loop.reset`)."""
     d_cmd = int(round(sc.robot.transport_delay_s / sc.sample_time_s))
@@ -285,6 +376,15 @@ def make_data(sc: Scenario, m: Model) -> Data:
         ik_ok=np.zeros(8, dtype=np.int64),
         q_sel=np.zeros(6),
         bodies_tmp=np.zeros((2, 13)),
+        w_lead=np.zeros(6),
+        lead_prev=np.zeros(6),
+        lead_lp=np.zeros(6),
+        id_X=m.id_X0.copy(),
+        id_P=np.diag(m.id_P0),
+        id_s=_id_state(sc),
+        id_zi=np.zeros((6, 2)),
+        id_buf=np.zeros((sc.compensation.identification.increment_ticks + 1, 9)),
+        po=np.zeros(PO_STATE_SIZE),
         ints=ints,
         floats=np.zeros(N_FLOATS),
     )

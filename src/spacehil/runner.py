@@ -30,7 +30,14 @@ from . import __version__
 from .config import Scenario, load_scenario
 from .errors import RunFault
 from .loop import COLUMNS, N_COLUMNS, SAFETY_STOPS, STATUS_MESSAGES, preroll, run_ticks
-from .metrics import collision_table, find_collisions, truth_collision_table
+from .compensation import get_strategy
+from .metrics import (
+    collision_table,
+    contact_frequency,
+    find_collisions,
+    identification_summary,
+    truth_collision_table,
+)
 from .model import (
     I_LIMITED_AXIS_TICKS,
     I_RAIL_FAULTS,
@@ -232,6 +239,19 @@ def summarize(sc, series, tr, d, fault: int, done: int, loop_wall: float) -> dic
         "truth": {"collisions": truth_coll} if tr is not None else None,
         "comparison": collision_table(rendered, truth_coll) if tr is not None else [],
     }
+    if get_strategy(sc.strategy).identification:
+        summary["identification"] = identification_summary(
+            rendered,
+            series["k_hat_N_per_m"],
+            series["c_hat_Ns_per_m"],
+            series["id_updated"],
+            sc.servicer.mass_kg,
+            sc.target.mass_kg,
+            sc.contact.stiffness_N_per_m,
+        )
+    summary["contact_frequency_nominal_Hz"] = contact_frequency(
+        sc.contact.stiffness_N_per_m, sc.servicer.mass_kg, sc.target.mass_kg
+    )
     if len(series["E_port_J"]):
         summary["energy"] = {
             "E_port_final_J": float(series["E_port_J"][-1]),

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 __all__ = ["lag_coefficient", "foh_lag_coefficients", "sensor_measure"]
@@ -97,7 +98,9 @@ def sensor_measure(
         elif z < -s:
             z = -s
         qj = quantum[j]
-        if qj > 0.0:
-            z = qj * math.floor(z / qj + 0.5)
+        if qj > 0.0 and math.isfinite(z):
+            # np.floor stays a float (math.floor would go through int64 and
+            # overflow for huge values)
+            z = qj * np.floor(z / qj + 0.5)
         out[j] = z
     return old

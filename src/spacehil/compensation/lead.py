@@ -1,0 +1,53 @@
+"""Measurement-delay compensation, Eq. 10: ``F_s = L^-1[1 + tau_m s] F_mea``.
+
+The sensor's measurement delay is modelled as a first-order lag
+``1/(1 + tau_m s)``; Eq. 10 inverts it with the phase lead ``1 + tau_m s``.
+Discretisation (backward difference of the derivative)::
+
+    u[k] = F_mea[k] + (tau_m / T) (F_mea[k] - F_mea[k-1])
+
+It is exact for a ramp in steady state: a lag turns ``a t`` into
+``a (t - tau_m)`` and the lead adds back ``tau_m a``. The derivative amplifies
+noise (gain ``1 + 2 tau_m / T`` at the Nyquist frequency), so an optional
+first-order low-pass with time constant ``tau_f`` follows (zero-order-hold
+exact, ``beta = 1 - exp(-T / tau_f)``; off for ``tau_f = 0``)::
+
+    F_s[k] = F_s[k-1] + beta (u[k] - F_s[k-1])
+
+Together a lead-lag ``(1 + tau_m s)/(1 + tau_f s)`` - the paper's step (2)
+calls the whole block "a low-pass filter". Applied to all six wrench
+channels. ``lead_compensate`` is real-time safe, called every tick.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+__all__ = ["lead_compensate"]
+
+
+@njit(cache=True)
+def lead_compensate(w_mea, prev, lp, gain, beta, out):
+    """One tick of the lead-lag of Eq. 10 on a 6-channel wrench.
+
+    Parameters
+    ----------
+    w_mea : (6,) array
+        Measured wrench ``F_mea, M_mea`` [N, N m].
+    prev : (6,) array
+        Previous measured wrench (state, updated).
+    lp : (6,) array
+        Low-pass state (updated).
+    gain : float
+        ``tau_m / T``.
+    beta : float
+        Low-pass coefficient (1 = no low-pass).
+    out : (6,) array
+        Compensated wrench ``F_s, M_s`` after the low-pass (written).
+    """
+    for j in range(6):
+        u = w_mea[j] + gain * (w_mea[j] - prev[j])
+        prev[j] = w_mea[j]
+        y = lp[j] + beta * (u - lp[j])
+        lp[j] = y
+        out[j] = y

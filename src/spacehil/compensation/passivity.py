@@ -1,0 +1,245 @@
+"""Passivity observer and controller, Eq. 8, 9, 11-15.
+
+Port: the contact, with force ``F_s`` (servicer ON target, sensor frame,
+after Eq. 10) and port velocity ``v_des`` (the dynamics model's tool
+velocity relative to the target). ``P = F . v > 0`` is power into the
+environment; a passive contact has ``E >= 0`` (Eq. 7).
+
+Observer (Eq. 8), with the controller's own dissipation included::
+
+    E_obs(k) = E_obs(k-1) + F_ek(k) . v_des(k) T + F_a(k-1) . v_des(k-1) T
+
+Elastic force (Eq. 9), the identified damping ``c_d`` removed, with the
+compression/restitution split (compression ``v_des(k) . F_s(k) > 0`` uses
+the previous sample)::
+
+    F_ek(k) = F_s(k-1) - c_d(k-1) v_des(k-1)    if v_des(k) . F_s(k) > 0
+              F_s(k)   - c_d(k)   v_des(k)      otherwise
+
+The classic Hannaford-Ryu observer (strategy ``tdpa``) is the same with
+``F_ek = F_s`` (no split, no damping), plus an *interval correction*
+``+ 1/2 F_c(k-1) . (v_des(k) - v_des(k-1)) T`` (``F_c = F_ek + F_a``). The
+force held over a step of the dynamics does its work at the step's mean
+velocity, not at the sampled ``v_des(k-1)``: without the correction the
+sampled observer over-counts the energy the contact absorbed by
+``F^T Lambda^-1 F T^2 / 2`` per tick (2.5 % of the impact energy per
+collision on the virtual wall), and the controller lets the loop give that
+back, collision after collision. The paper's Eq. 9 split compensates the
+same effect its own way (for a harmonic contact the shift to ``F_s(k-1)``
+during compression removes exactly this amount), so ``paper`` uses Eq. 8 as
+written.
+
+Controller (Eq. 11-13). When ``E_obs < 0`` the deficit is split over the
+axes by the force (Eq. 11), ``E_i = E_obs |F_s,i| / ||F_s||``, and Eq. 12-13
+give per axis ``F_a,i = -E_i / (v_des,i T)``: each axis dissipates its share
+in this tick (``F_a,i v_des,i T = -E_i > 0``). Guards (the paper leaves them
+open):
+
+* an axis takes part only if it moves (``|v_des,i| >= v_eps``: no
+  dissipation is possible without motion) and carries a real share of the
+  force (``|F_s,i| / ||F_s|| >= share_min``, default 0.1: a share made of
+  sensor noise on an axis that barely moves would ask for a huge force);
+  the shares of the others go to the taking part (weights renormalised to
+  sum to at least 1), so the whole deficit is still removed;
+* the force is bounded: ``||F_a|| <= B = max(max_force_N, ratio ||F_ek||)``
+  with ``ratio >= 1``. If no axis takes part, or the per-axis force exceeds
+  ``B``, the controller falls back to a damper along the elastic force's
+  line (the contact normal ``n``): ``F_a = beta sign(v_n) n`` with
+  ``v_n = v_des . n`` and ``beta = min(B, -E_obs / (|v_n| T))``. The elastic
+  power is ``F_ek . v_des = ||F_ek|| v_n``, so with ``B >= ||F_ek||`` a
+  saturated controller still absorbs at least this tick's elastic power:
+  the remaining deficit never grows. (Along the normal, not along
+  ``v_des``: near a turning point ``v_des`` is mostly lateral, and a bounded
+  force along it would kick the satellites sideways.)
+
+So after the controller acts, ``D = E_obs + F_a . v_des T >= 0`` unless the
+controller is at its bound, and then ``D(k) >= D(k-1)``. Compensation
+moment (Eq. 14) ``M_a = r_fsp x F_a`` with ``r_fsp`` the model's contact
+point; compensated wrench (Eq. 15) ``F_comp = F_s + F_a``,
+``M_comp = M_s + M_a``.
+
+Contact gating (SPEC §4): observer and controller act only in contact;
+outside, ``F_ek = F_a = 0``. The observer starts from ``E(0) = 0`` at every
+contact start: every contact must be passive by itself.
+
+``passivity_step`` is real-time safe, called every tick.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+__all__ = [
+    "passivity_step",
+    "PO_E_OBS",
+    "PO_DEFICIT",
+    "PO_E_PC",
+    "PO_AT_BOUND",
+    "PO_DAMPING",
+    "PO_STATE_SIZE",
+]
+
+# indices of the observer/controller state vector
+PO_E_OBS = 0  # E_obs(k) [J], before the controller acts
+PO_DEFICIT = 1  # D(k) = E_obs(k) + F_a(k).v(k) T [J], after it acts
+PO_E_PC = 2  # energy dissipated by the controller so far [J]
+PO_FS_PREV = 3  # F_s(k-1), 3 entries
+PO_V_PREV = 6  # v_des(k-1), 3
+PO_C_PREV = 9  # c_d(k-1)
+PO_FA_PREV = 10  # F_a(k-1), 3
+PO_AT_BOUND = 13  # 1 if the controller could not remove the whole deficit
+PO_DAMPING = 14  # equivalent damping F_a.v/|v|^2 [N s/m]
+PO_FC_PREV = 15  # F_ek(k-1) + F_a(k-1): the observed force of the last step, 3
+PO_STATE_SIZE = 18
+
+
+@njit(cache=True)
+def _store_prev(st, F_s, v, c, Fa, Fek):
+    for j in range(3):
+        st[PO_FS_PREV + j] = F_s[j]
+        st[PO_V_PREV + j] = v[j]
+        st[PO_FA_PREV + j] = Fa[j]
+        st[PO_FC_PREV + j] = Fek[j] + Fa[j]
+    st[PO_C_PREV] = c
+
+
+@njit(cache=True)
+def passivity_step(
+    F_s, v, c_d, in_contact, contact_started, split, interval, T, v_eps, share_min, F_max, ratio,
+    st,
+):  # fmt: skip
+    """One tick of the passivity observer and controller (module docstring).
+
+    Parameters
+    ----------
+    F_s, v : 3-tuples
+        Compensated force [N] and port velocity ``v_des`` [m/s], sensor frame.
+    c_d : float
+        Identified damping, already projected to ``>= 0`` [N s/m].
+    in_contact, contact_started : bool
+    split : bool
+        Eq. 9 elastic force with the compression/restitution split (``paper``);
+        False: the classic observer on the full force (``tdpa``).
+    interval : bool
+        Add the interval correction ``1/2 F_c(k-1) . (v(k) - v(k-1)) T``
+        (module docstring), which makes the observer exact for the
+        dynamics' energy (``tdpa``).
+    T, v_eps, share_min, F_max, ratio : float
+        Sample time, velocity guard, smallest force share of an axis that
+        takes part, absolute and relative force bound.
+    st : (PO_STATE_SIZE,) array
+        Observer state (``PO_*`` indices), updated.
+
+    Returns
+    -------
+    3-tuple
+        The controller force ``F_a`` [N] (sensor frame).
+    """
+    zero = (0.0, 0.0, 0.0)
+    st[PO_AT_BOUND] = 0.0
+    st[PO_DAMPING] = 0.0
+    if not in_contact:
+        st[PO_E_OBS] = 0.0
+        st[PO_DEFICIT] = 0.0
+        _store_prev(st, F_s, v, c_d, zero, zero)
+        return zero
+    if contact_started:
+        st[PO_E_OBS] = 0.0
+        for j in range(3):
+            st[PO_FA_PREV + j] = 0.0
+    # Eq. 9: elastic force
+    if split:
+        if v[0] * F_s[0] + v[1] * F_s[1] + v[2] * F_s[2] > 0.0:
+            c0 = st[PO_C_PREV]
+            Fek = (
+                st[PO_FS_PREV] - c0 * st[PO_V_PREV],
+                st[PO_FS_PREV + 1] - c0 * st[PO_V_PREV + 1],
+                st[PO_FS_PREV + 2] - c0 * st[PO_V_PREV + 2],
+            )
+        else:
+            Fek = (F_s[0] - c_d * v[0], F_s[1] - c_d * v[1], F_s[2] - c_d * v[2])
+    else:
+        Fek = F_s
+    # Eq. 8: observer, including the controller's dissipation of the last tick
+    pc_prev = (
+        st[PO_FA_PREV] * st[PO_V_PREV]
+        + st[PO_FA_PREV + 1] * st[PO_V_PREV + 1]
+        + st[PO_FA_PREV + 2] * st[PO_V_PREV + 2]
+    ) * T
+    E = st[PO_E_OBS] + (Fek[0] * v[0] + Fek[1] * v[1] + Fek[2] * v[2]) * T + pc_prev
+    if interval and not contact_started:
+        # the force held over the last step did work at the step's mean velocity
+        corr = 0.0
+        for j in range(3):
+            fc = st[PO_FC_PREV + j]
+            corr += fc * (v[j] - st[PO_V_PREV + j])
+        E += 0.5 * corr * T
+    st[PO_E_OBS] = E
+    st[PO_E_PC] += pc_prev
+    Fa = zero
+    if E < 0.0:
+        Fa = _controller(F_s, Fek, v, E, T, v_eps, share_min, F_max, ratio, st)
+    D = E + (Fa[0] * v[0] + Fa[1] * v[1] + Fa[2] * v[2]) * T
+    st[PO_DEFICIT] = D
+    vv = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+    if vv > 0.0:
+        st[PO_DAMPING] = (Fa[0] * v[0] + Fa[1] * v[1] + Fa[2] * v[2]) / vv
+    _store_prev(st, F_s, v, c_d, Fa, Fek)
+    return Fa
+
+
+@njit(cache=True)
+def _controller(F_s, Fek, v, E, T, v_eps, share_min, F_max, ratio, st):
+    """PC force for a deficit ``E < 0`` (Eq. 11-13 with the guards)."""
+    need = -E
+    fn = math.sqrt(F_s[0] * F_s[0] + F_s[1] * F_s[1] + F_s[2] * F_s[2])
+    ek = math.sqrt(Fek[0] * Fek[0] + Fek[1] * Fek[1] + Fek[2] * Fek[2])
+    B = F_max
+    if ratio * ek > B:
+        B = ratio * ek
+    # Eq. 11 weights, restricted to loaded, moving axes and renormalised
+    w0 = abs(F_s[0]) / fn if fn > 0.0 else 0.0
+    w1 = abs(F_s[1]) / fn if fn > 0.0 else 0.0
+    w2 = abs(F_s[2]) / fn if fn > 0.0 else 0.0
+    if w0 < share_min or abs(v[0]) < v_eps:
+        w0 = 0.0
+    if w1 < share_min or abs(v[1]) < v_eps:
+        w1 = 0.0
+    if w2 < share_min or abs(v[2]) < v_eps:
+        w2 = 0.0
+    W = w0 + w1 + w2
+    if W > 0.0:
+        if W < 1.0:
+            w0 /= W
+            w1 /= W
+            w2 /= W
+        # Eq. 12-13: F_a,i = -E_i / (v_i T)
+        f0 = need * w0 / (v[0] * T) if w0 > 0.0 else 0.0
+        f1 = need * w1 / (v[1] * T) if w1 > 0.0 else 0.0
+        f2 = need * w2 / (v[2] * T) if w2 > 0.0 else 0.0
+        if math.sqrt(f0 * f0 + f1 * f1 + f2 * f2) <= B:
+            return (f0, f1, f2)
+    # bounded fallback: a damper along the elastic force's line (the contact
+    # normal), F_a = beta sign(v_n) n with beta = min(need / (|v_n| T), B)
+    if ek > 0.0:
+        n0, n1, n2 = Fek[0] / ek, Fek[1] / ek, Fek[2] / ek
+    elif fn > 0.0:
+        n0, n1, n2 = F_s[0] / fn, F_s[1] / fn, F_s[2] / fn
+    else:
+        st[PO_AT_BOUND] = 1.0
+        return (0.0, 0.0, 0.0)
+    vn = v[0] * n0 + v[1] * n1 + v[2] * n2
+    if vn == 0.0:
+        st[PO_AT_BOUND] = 1.0
+        return (0.0, 0.0, 0.0)
+    avn = abs(vn)
+    beta = B
+    if need < B * avn * T:
+        beta = need / (avn * T)
+    else:
+        st[PO_AT_BOUND] = 1.0
+    if vn < 0.0:
+        beta = -beta
+    return (beta * n0, beta * n1, beta * n2)

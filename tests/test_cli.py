@@ -1,0 +1,193 @@
+"""The command line (typer CliRunner): outputs, files, round trip, exit codes."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+import spacehil
+from spacehil.cli import app
+from spacehil.results import TRUTH_COLUMNS, load_result
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+VW = SCENARIOS / "virtual_wall.toml"
+DURATION = 3.0
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+COLLISION_KEYS = {
+    "t_start_s",
+    "t_end_s",
+    "speed_in_mps",
+    "speed_out_mps",
+    "cov",
+    "peak_force_N",
+    "cof",
+}
+
+
+def _flat(text: str) -> str:
+    """Output with rich's line wrapping undone (for messages, not tables)."""
+    return re.sub(r"\s+", " ", text)
+
+
+@pytest.fixture(scope="module")
+def cli_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli") / "vw"
+    result = CliRunner().invoke(
+        app, ["run", str(VW), "--set", f"duration_s={DURATION}", "--out", str(out)]
+    )
+    return result, out
+
+
+@pytest.fixture(scope="module")
+def in_memory():
+    return spacehil.run(VW, duration_s=DURATION)
+
+
+def test_run_exits_0_and_prints_the_collision_table(cli_run):
+    result, out = cli_run
+    assert result.exit_code == 0, f"exit code {result.exit_code}: {result.output}"
+    assert "CoV" in result.stdout, "the collision table (CoV column) is not printed"
+    assert "truth CoV" in result.stdout, "the truth CoV column is not printed"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["collisions"], "test set-up: no collision in 3 s"
+    # the first collision's CoV is printed with 4 decimals
+    cov1 = f"{summary['collisions'][0]['cov']:.4f}"
+    assert cov1 in result.stdout, f"first CoV {cov1} not in the printed table"
+    assert "results written to" in _flat(result.stdout), "the output directory is not reported"
+
+
+def test_summary_json(cli_run):
+    _, out = cli_run
+    s = json.loads((out / "summary.json").read_text())
+    for key in ("collisions", "truth", "scenario", "software"):
+        assert key in s, f"summary.json lacks {key!r}"
+    assert s["software"]["version"] == spacehil.__version__, "software.version"
+    assert s["scenario"]["name"] == "virtual_wall", "scenario.name"
+    assert s["scenario"]["duration_s"] == DURATION, "the --set override is in the scenario"
+    assert s["collisions"], "rendered collisions"
+    for c in s["collisions"]:
+        assert COLLISION_KEYS <= set(c), f"rendered collision lacks {COLLISION_KEYS - set(c)}"
+        assert c["t_start_s"] < c["t_end_s"] <= DURATION, "collision times"
+        assert c["cov"] == pytest.approx(c["speed_out_mps"] / 0.02), "CoV = v_out / v0"
+    tc = s["truth"]["collisions"]
+    assert tc, "truth collisions"
+    for c in tc:
+        assert COLLISION_KEYS <= set(c), f"truth collision lacks {COLLISION_KEYS - set(c)}"
+    assert s["collisions"][0]["cof"] == 1.0 and tc[0]["cof"] == 1.0, "first CoF is 1"
+    # the paper's observation: rendered rebound grows, the truth's is below 1
+    assert s["collisions"][0]["cov"] > 1.0 > tc[0]["cov"], "rendered vs truth CoV of collision 1"
+
+
+def test_timeseries_parquet_columns_and_units(cli_run):
+    _, out = cli_run
+    path = out / "timeseries.parquet"
+    table = pq.read_table(path)
+    cols = set(table.column_names)
+    required = {
+        "t_s",
+        "des_vx_mps",
+        "act_vx_mps",
+        "mea_Fx_N",
+        "comp_Fx_N",
+        "E_port_J",
+        "truth_vx_mps",
+    }
+    assert required <= cols, f"timeseries.parquet lacks {required - cols}"
+    assert set(TRUTH_COLUMNS) <= cols, "truth_* columns"
+    n = table.num_rows
+    assert n == round(DURATION / 0.001), f"{n} rows for {DURATION} s at 1 ms"
+    t = table.column("t_s").to_numpy()
+    assert np.allclose(np.diff(t), 0.001, rtol=1e-9), "t_s steps by the sample time"
+    meta = pq.read_schema(path).metadata
+    assert b"spacehil.units" in meta, "schema metadata spacehil.units"
+    units = json.loads(meta[b"spacehil.units"])
+    assert units["mea_Fx_N"] == "N", "unit of mea_Fx_N"
+    assert units["t_s"] == "s" and units["des_vx_mps"] == "m/s" and units["E_port_J"] == "J"
+    assert units["mea_Mx_Nm"] == "N m", "unit of mea_Mx_Nm"
+    assert set(units) == cols, "every column has a unit"
+
+
+@pytest.mark.parametrize("name", ["contact_velocity.png", "contact_force.png", "energy.png"])
+def test_plots_are_png(cli_run, name):
+    _, out = cli_run
+    data = (out / name).read_bytes()
+    assert len(data) > 1000, f"{name} is (nearly) empty: {len(data)} bytes"
+    assert data[:8] == PNG_SIGNATURE, f"{name} has no PNG signature"
+
+
+def test_load_result_round_trip(cli_run, in_memory, tmp_path):
+    """Saved and loaded series equal the in-memory RunResult's, bit for bit;
+    the CLI run (same scenario, same seed) produced the same series."""
+    in_memory.save(tmp_path / "rt", plots=False)
+    loaded = load_result(tmp_path / "rt")
+    for name, arr in in_memory.series.items():
+        assert name in loaded.series, f"column {name} lost"
+        np.testing.assert_array_equal(loaded.series[name], arr, err_msg=f"column {name}")
+    tr = in_memory.truth
+    np.testing.assert_array_equal(
+        loaded.series["truth_vx_mps"], tr.tool_velocity_mps[:, 0], err_msg="truth_vx_mps"
+    )
+    np.testing.assert_array_equal(loaded.series["truth_Fx_N"], tr.force_N[:, 0], "truth_Fx_N")
+    assert loaded.units["mea_Fx_N"] == "N", "units read back"
+
+    # JSON keeps floats exactly (repr round trip)
+    def pick(cs):
+        return [{k: c[k] for k in COLLISION_KEYS} for c in cs]
+
+    assert pick(loaded.summary["collisions"]) == pick(in_memory.summary["collisions"]), (
+        "collisions in summary.json differ from the in-memory summary"
+    )
+    assert pick(loaded.summary["truth"]["collisions"]) == pick(
+        in_memory.summary["truth"]["collisions"]
+    ), "truth collisions in summary.json differ from the in-memory summary"
+    # determinism: the CLI's file holds the same series
+    _, out = cli_run
+    cli = load_result(out)
+    for name in ("t_s", "des_vx_mps", "act_vx_mps", "mea_Fx_N", "comp_Fx_N", "E_port_J"):
+        np.testing.assert_array_equal(cli.series[name], in_memory.series[name], err_msg=name)
+
+
+def test_bad_value_exits_2_naming_the_field(tmp_path):
+    result = CliRunner().invoke(
+        app, ["run", str(VW), "--set", "servicer.mass_kg=-1", "--out", str(tmp_path / "x")]
+    )
+    assert result.exit_code == 2, f"exit code {result.exit_code}: {result.output}"
+    msg = _flat(result.output)
+    assert "servicer.mass_kg" in msg or "servicer.mass_kg" in result.output.replace("\n", ""), (
+        f"message does not name servicer.mass_kg: {result.output}"
+    )
+    assert not (tmp_path / "x").exists(), "nothing may be written for an invalid scenario"
+
+
+def test_unknown_field_in_toml_exits_2_naming_it(tmp_path):
+    bad = tmp_path / "bad.toml"
+    text = VW.read_text().replace("[servicer]\n", "[servicer]\nmass_klg = 3.0\n", 1)
+    assert "mass_klg" in text, "test set-up"
+    bad.write_text(text)
+    result = CliRunner().invoke(app, ["run", str(bad), "--out", str(tmp_path / "y")])
+    assert result.exit_code == 2, f"exit code {result.exit_code}: {result.output}"
+    joined = result.output.replace("\n", "")
+    assert "mass_klg" in joined, f"message does not name the unknown field: {result.output}"
+    assert "unknown field" in _flat(result.output), f"message: {result.output}"
+
+
+def test_no_truth(tmp_path):
+    out = tmp_path / "nt"
+    result = CliRunner().invoke(
+        app,
+        ["run", str(VW), "--no-truth", "--no-plots", "--set", "duration_s=1.0", "--out", str(out)],
+    )
+    assert result.exit_code == 0, f"exit code {result.exit_code}: {result.output}"
+    s = json.loads((out / "summary.json").read_text())
+    assert s["truth"] is None, "--no-truth: summary.truth must be null"
+    assert s["collisions"], "the rendered collisions are still there"
+    cols = set(pq.read_table(out / "timeseries.parquet").column_names)
+    assert not any(c.startswith("truth_") for c in cols), "--no-truth: no truth_* columns"
+    assert "CoV" in result.stdout, "the table is printed without the truth"
+    assert not list(out.glob("*.png")), "--no-plots: no PNG"
