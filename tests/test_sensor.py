@@ -249,15 +249,8 @@ def test_nonfinite_noise_passes_through_unclamped(bad):
     assert np.array_equal(out[0, 1:], np.zeros(5)), "other channels must stay 0"
 
 
-QUANTISER_BUG = (
-    "sensor_measure quantises with math.floor, which numba compiles to an int64 "
-    "result: floor(NaN or +-inf) becomes INT64_MIN, so z = q * (-9.22e18) is a "
-    "finite value and the fault is hidden (under NUMBA_DISABLE_JIT it raises "
-    "ValueError instead); large |z|/q > 2**63 overflows the same way"
-)
 
 
-@pytest.mark.xfail(strict=True, reason=QUANTISER_BUG)
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf], ids=["nan", "inf", "-inf"])
 def test_nonfinite_input_passes_through_quantisation(bad):
     """With quantisation on, a non-finite value must still reach the loop as a
@@ -281,7 +274,6 @@ def test_quantisation_rounds_to_nearest_multiple(x, q):
     assert np.all(out == out[0]), "all channels quantise alike"
 
 
-@pytest.mark.xfail(strict=True, reason=QUANTISER_BUG)
 def test_quantisation_of_large_values_does_not_overflow():
     """z / q beyond the int64 range (here 1e17 N at q = 1 mN, saturation 1e30 N)
     must still quantise to (about) z, not wrap to a negative number."""
