@@ -23,10 +23,11 @@ except PackageNotFoundError:  # running from a source tree without installation
 
 from .config import Scenario, load_scenario  # noqa: E402
 from .errors import ConfigError, RunFault  # noqa: E402
-from .runner import RunResult, run  # noqa: E402
+from .runner import RunResult, run, run_sweep  # noqa: E402
 
 __all__ = [
     "run",
+    "run_sweep",
     "RunResult",
     "Scenario",
     "load_scenario",

@@ -54,6 +54,7 @@ __all__ = [
     "PassivityConfig",
     "DynamicsConfig",
     "TruthConfig",
+    "SweepConfig",
     "load_scenario",
     "scenario_from_dict",
     "STRATEGIES",
@@ -267,7 +268,10 @@ class LeadConfig(_Model):
 
 
 class IdentificationConfig(_Model):
-    """Online contact identification, Eq. 16-22 (see :mod:`spacehil.compensation.identification`)."""
+    """Online contact identification, Eq. 16-22.
+
+    See :mod:`spacehil.compensation.identification`.
+    """
 
     method: Literal["sage_husa", "rls"] = "sage_husa"
     increment_ticks: Annotated[int, Field(ge=1, le=1000)] = 20
@@ -296,7 +300,10 @@ class IdentificationConfig(_Model):
 
 
 class PassivityConfig(_Model):
-    """Passivity observer/controller guards, Eq. 8-15 (see :mod:`spacehil.compensation.passivity`)."""
+    """Passivity observer/controller guards, Eq. 8-15.
+
+    See :mod:`spacehil.compensation.passivity`.
+    """
 
     min_speed_mps: PosFloat = Field(1e-5, description="v_eps: no controller force below it")
     min_axis_share: Annotated[float, Field(ge=0.0, le=0.5)] = Field(
@@ -347,6 +354,19 @@ class TruthConfig(_Model):
     atol: Annotated[float, Field(gt=0.0, lt=1e-3)] = 1e-12
 
 
+class SweepConfig(_Model):
+    """A one-parameter sweep: the scenario is run once per value.
+
+    ``parameter`` is a dotted path into the scenario (e.g.
+    ``"servicer.mass_kg"``); every value is validated as a whole scenario at
+    load time.
+    """
+
+    parameter: str
+    values: list[Any] = Field(min_length=1)
+    label: str | None = Field(None, description="axis label for tables and figures")
+
+
 class Scenario(_Model):
     """A whole scenario: both satellites, the testbed, the contact and the run."""
 
@@ -369,6 +389,7 @@ class Scenario(_Model):
     compensation: CompensationConfig = CompensationConfig()
     dynamics: DynamicsConfig = DynamicsConfig()
     truth: TruthConfig = TruthConfig()
+    sweep: SweepConfig | None = None
 
     @field_validator("strategy")
     @classmethod
@@ -390,6 +411,24 @@ class Scenario(_Model):
                 f"(|x - contact.center_m[0]| < gap_m/2 = {0.5 * gap:g} m), got x = {x:g} m"
             )
         return self
+
+    def expand(self) -> list[tuple[str, Scenario]]:
+        """The scenarios of the sweep as ``[(label, scenario), ...]`` (one, unlabelled, if none).
+
+        Each point is the base scenario with the swept field set, ``sweep``
+        removed, and ``name`` suffixed with the value.
+        """
+        if self.sweep is None:
+            return [("", self)]
+        out = []
+        for value in self.sweep.values:
+            label = f"{self.sweep.parameter}={value}"
+            data = self.model_dump()
+            data["sweep"] = None
+            data["name"] = f"{self.name}_{value}"
+            sc = scenario_from_dict(data).with_updates(**{self.sweep.parameter: value})
+            out.append((label, sc))
+        return out
 
     @property
     def n_ticks(self) -> int:
@@ -447,7 +486,11 @@ def scenario_from_dict(data: dict, source: str = "") -> Scenario:
 
 
 def load_scenario(path: str | Path, **updates: Any) -> Scenario:
-    """Load and validate a TOML scenario file; optional dotted-path ``updates``."""
+    """Load and validate a TOML scenario file; optional dotted-path ``updates``.
+
+    A sweep is validated point by point here, so a bad value fails at load
+    time, naming the swept field and the value.
+    """
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"scenario file not found: {p}")
@@ -456,7 +499,15 @@ def load_scenario(path: str | Path, **updates: Any) -> Scenario:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML: {exc}") from None
     sc = scenario_from_dict(data, source=str(p))
-    return sc.with_updates(**updates) if updates else sc
+    if updates:
+        sc = sc.with_updates(**updates)
+    if sc.sweep is not None:
+        for value in sc.sweep.values:
+            try:
+                sc.with_updates(sweep=None, **{sc.sweep.parameter: value})
+            except ConfigError as exc:
+                raise ConfigError(f"{p}: sweep {sc.sweep.parameter} = {value!r}: {exc}") from None
+    return sc
 
 
 def deg(v) -> np.ndarray:

@@ -153,7 +153,10 @@ def collision_table(rendered: list[dict], truth: list[dict]) -> list[dict]:
 
 
 def contact_frequency(stiffness_N_per_m: float, m_s: float, m_t: float) -> float:
-    """Contact frequency of Eq. 25, ``f = sqrt(k / m_e) / (2 pi)``, ``m_e = m_s m_t/(m_s + m_t)``."""
+    """Contact frequency of Eq. 25: ``f = sqrt(k / m_e) / (2 pi)``.
+
+    ``m_e = m_s m_t / (m_s + m_t)`` is the relative (effective) mass.
+    """
     m_e = m_s * m_t / (m_s + m_t)
     return float(np.sqrt(max(stiffness_N_per_m, 0.0) / m_e) / (2.0 * np.pi))
 

@@ -21,10 +21,10 @@ from collections import namedtuple
 
 import numpy as np
 
-from .config import Scenario, deg
 from .compensation import get_strategy
 from .compensation.identification import ID_R, ID_STATE_SIZE, RLS, SAGE_HUSA
 from .compensation.passivity import PO_STATE_SIZE
+from .config import Scenario, deg
 from .contact import two_faces
 from .dynamics import SERVICER, TARGET
 from .math3d import mat_from_array, rpy_to_mat, tf_inv

@@ -27,10 +27,10 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .config import Scenario, load_scenario
-from .errors import RunFault
-from .loop import COLUMNS, N_COLUMNS, SAFETY_STOPS, STATUS_MESSAGES, preroll, run_ticks
 from .compensation import get_strategy
+from .config import Scenario, load_scenario
+from .errors import ConfigError, RunFault
+from .loop import COLUMNS, N_COLUMNS, SAFETY_STOPS, STATUS_MESSAGES, preroll, run_ticks
 from .metrics import (
     collision_table,
     contact_frequency,
@@ -49,7 +49,7 @@ from .model import (
 )
 from .truth import TruthResult, simulate_truth
 
-__all__ = ["run", "RunResult", "preroll_ticks"]
+__all__ = ["run", "run_sweep", "RunResult", "preroll_ticks", "simulate_scenario_truth"]
 
 CHUNK_TICKS = 8192
 
@@ -114,7 +114,7 @@ def run(
     scenario: Scenario | str | Path,
     strategy: str | None = None,
     *,
-    truth: bool = True,
+    truth: bool | TruthResult = True,
     quiet: bool = True,
     **updates: Any,
 ) -> RunResult:
@@ -125,8 +125,10 @@ def run(
     scenario : Scenario or path to a TOML file
     strategy : str, optional
         Overrides ``scenario.strategy``.
-    truth : bool
-        Also simulate the ground truth (default True).
+    truth : bool or TruthResult
+        Also simulate the ground truth (default True); or a ground truth
+        already simulated for the same scenario (it does not depend on the
+        strategy), to reuse it.
     quiet : bool
         If False, say when the compiled code is built for the first time.
     **updates
@@ -145,6 +147,11 @@ def run(
         updates = {"strategy": strategy, **updates}
     if updates:
         sc = sc.with_updates(**updates)
+    if sc.sweep is not None:
+        raise ConfigError(
+            f"scenario {sc.name!r} defines a sweep over {sc.sweep.parameter}; run its points "
+            "with spacehil.run_sweep(...) or `spacehil compare`"
+        )
     m = build_model(sc)
     d = make_data(sc, m)
     notice = _compile_notice(quiet)
@@ -178,15 +185,10 @@ def run(
     series = {name: log[:, i] for i, name in enumerate(COLUMNS)}
 
     tr = None
-    if truth:
-        tr = simulate_truth(
-            m,
-            initial_bodies(sc),
-            sc.duration_s,
-            method=sc.truth.method,
-            rtol=sc.truth.rtol,
-            atol=sc.truth.atol,
-        )
+    if isinstance(truth, TruthResult):
+        tr = truth
+    elif truth:
+        tr = simulate_scenario_truth(sc, m)
     summary = summarize(sc, series, tr, d, fault, done, loop_wall)
     result = RunResult(scenario=sc, series=series, summary=summary, truth=tr, log=log)
     if fault and fault not in SAFETY_STOPS:
@@ -197,6 +199,31 @@ def run(
             partial=result,
         )
     return result
+
+
+def simulate_scenario_truth(sc: Scenario, m=None) -> TruthResult:
+    """The ground truth of a scenario (independent of its strategy)."""
+    if m is None:
+        m = build_model(sc)
+    return simulate_truth(
+        m,
+        initial_bodies(sc),
+        sc.duration_s,
+        method=sc.truth.method,
+        rtol=sc.truth.rtol,
+        atol=sc.truth.atol,
+    )
+
+
+def run_sweep(
+    scenario: Scenario | str | Path, strategy: str | None = None, **kwargs: Any
+) -> list[tuple[str, RunResult]]:
+    """Run every point of a sweep scenario: ``[(label, RunResult), ...]``.
+
+    A scenario without a sweep gives one point with an empty label.
+    """
+    sc = load_scenario(scenario) if not isinstance(scenario, Scenario) else scenario
+    return [(label, run(point, strategy, **kwargs)) for label, point in sc.expand()]
 
 
 def _v0(sc: Scenario) -> float:
