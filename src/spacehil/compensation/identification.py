@@ -220,6 +220,10 @@ def identify_step(F_mea, p, v, in_contact, contact_started, X, P, s, zi, buf, la
     """
     n_buf = buf.shape[0]
     n = n_buf - 1
+    s[ID_UPDATED] = 0.0
+    for j in range(3):
+        if not (math.isfinite(F_mea[j]) and math.isfinite(p[j]) and math.isfinite(v[j])):
+            return False  # a non-finite sample never enters the filter's state
     x6 = (p[0], p[1], p[2], v[0], v[1], v[2])
     if s[ID_PRIMED] == 0.0:  # start the replica lag in steady state
         for j in range(6):
@@ -234,7 +238,6 @@ def identify_step(F_mea, p, v, in_contact, contact_started, X, P, s, zi, buf, la
     for j in range(6):
         buf[head, 3 + j] = lag_replica_step(x6[j], zi, j, lag[0], lag[1])
     s[ID_HEAD] = head
-    s[ID_UPDATED] = 0.0
     if contact_started:
         s[ID_WINDOW] = 0.0
         if ip[4] > 0.5:

@@ -21,6 +21,8 @@ channels. ``lead_compensate`` is real-time safe, called every tick.
 
 from __future__ import annotations
 
+import math
+
 from numba import njit
 
 __all__ = ["lead_compensate"]
@@ -46,6 +48,9 @@ def lead_compensate(w_mea, prev, lp, gain, beta, out):
         Compensated wrench ``F_s, M_s`` after the low-pass (written).
     """
     for j in range(6):
+        if not math.isfinite(w_mea[j]):
+            out[j] = lp[j]  # hold: a non-finite sample never enters the state
+            continue
         u = w_mea[j] + gain * (w_mea[j] - prev[j])
         prev[j] = w_mea[j]
         y = lp[j] + beta * (u - lp[j])

@@ -53,7 +53,10 @@ open):
   force along it would kick the satellites sideways.)
 
 So after the controller acts, ``D = E_obs + F_a . v_des T >= 0`` unless the
-controller is at its bound, and then ``D(k) >= D(k-1)``. Compensation
+controller is at its bound, and then ``D(k) >= D(k-1)`` (for ``tdpa``,
+``D(k) >= D(k-1) + c(k)`` with ``c(k) <= 0`` the interval correction: energy
+the last step already exchanged, which no force of this tick can undo).
+A non-finite input is ignored (zero force, state untouched). Compensation
 moment (Eq. 14) ``M_a = r_fsp x F_a`` with ``r_fsp`` the model's contact
 point; compensated wrench (Eq. 15) ``F_comp = F_s + F_a``,
 ``M_comp = M_s + M_a``.
@@ -140,6 +143,12 @@ def passivity_step(
     zero = (0.0, 0.0, 0.0)
     st[PO_AT_BOUND] = 0.0
     st[PO_DAMPING] = 0.0
+    ok = math.isfinite(c_d)
+    for j in range(3):
+        ok = ok and math.isfinite(F_s[j]) and math.isfinite(v[j])
+    if not ok:
+        # a non-finite input never reaches the observer's state or the output
+        return zero
     if not in_contact:
         st[PO_E_OBS] = 0.0
         st[PO_DEFICIT] = 0.0

@@ -1,0 +1,320 @@
+"""The compensation chain: lead (Eq. 10), identification (Eq. 16-22), PO/PC (Eq. 8-15)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from spacehil.compensation.identification import (
+    ID_R,
+    ID_STATE_SIZE,
+    ID_UPDATES,
+    RLS,
+    SAGE_HUSA,
+    identify_step,
+    sage_husa_update,
+)
+from spacehil.compensation.lead import lead_compensate
+from spacehil.compensation.passivity import (
+    PO_AT_BOUND,
+    PO_DEFICIT,
+    PO_E_OBS,
+    PO_STATE_SIZE,
+    passivity_step,
+)
+from spacehil.sensor import foh_lag_coefficients, sensor_measure
+
+T = 1e-3
+
+
+# ------------------------------------------------------------------ lead
+def _sensor(u_series, tau, noise_sigma=0.0, seed=0):
+    """Run a force series through the sensor model (FOH lag, no delay)."""
+    a, c1 = foh_lag_coefficients(tau, T)
+    buf = np.zeros((1, 6))
+    filt = np.zeros(6)
+    u_prev = np.zeros(6)
+    out = np.zeros(6)
+    rng = np.random.default_rng(seed)
+    sig = np.full(6, noise_sigma)
+    zeros = np.zeros(6)
+    big = np.full(6, np.inf)
+    y = np.empty((len(u_series), 6))
+    for k, u in enumerate(u_series):
+        sensor_measure(
+            tuple(u), buf, 0, filt, u_prev, a, c1, rng.standard_normal(6), sig, zeros, big,
+            zeros, out,
+        )  # fmt: skip
+        y[k] = out
+    return y
+
+
+def _lead(y, tau, tau_f=0.0):
+    prev = np.zeros(6)
+    lp = np.zeros(6)
+    out = np.zeros(6)
+    beta = 1.0 if tau_f == 0.0 else 1.0 - math.exp(-T / tau_f)
+    res = np.empty_like(y)
+    for k in range(len(y)):
+        lead_compensate(y[k], prev, lp, tau / T, beta, out)
+        res[k] = out
+    return res
+
+
+@pytest.mark.parametrize("tau", [0.001, 0.002, 0.005])
+def test_lead_inverts_a_first_order_lag_on_a_ramp(tau):
+    """Eq. 10: 1 + tau s undoes the sensor's 1/(1 + tau s) on a ramp once the
+    lag's transient has died (exact to rounding)."""
+    t = np.arange(400) * T
+    ramp = np.zeros((len(t), 6))
+    ramp[:, 0] = 3000.0 * t  # 3 kN/s, a contact force rising
+    ramp[:, 4] = -20.0 * t
+    y = _sensor(ramp, tau)
+    assert abs(y[300, 0] - ramp[300, 0]) > 1.0, "the sensor must actually lag the ramp"
+    s = _lead(y, tau)
+    settled = t > 40 * tau  # e^-40: the transient is below rounding
+    err = np.abs(s[settled] - ramp[settled]).max()
+    assert err < 1e-9, f"lead output differs from the ramp by {err:.2e} N"
+
+
+def test_lead_lowpass_reduces_the_noise_it_amplifies():
+    y = _sensor(np.zeros((20000, 6)), 0.002, noise_sigma=0.5, seed=4)
+    raw = _lead(y, 0.002)
+    filtered = _lead(y, 0.002, tau_f=0.001)
+    # backward-difference lead: u = 3 y_k - 2 y_(k-1) -> std sqrt(13) sigma
+    assert np.std(raw[:, 0]) == pytest.approx(math.sqrt(13) * 0.5, rel=0.05)
+    assert np.std(filtered[:, 0]) < 0.6 * np.std(raw[:, 0])
+
+
+def test_lead_holds_on_non_finite_input():
+    prev, lp, out = np.zeros(6), np.zeros(6), np.zeros(6)
+    lead_compensate(np.full(6, 10.0), prev, lp, 2.0, 1.0, out)
+    held = out.copy()
+    lead_compensate(np.full(6, np.nan), prev, lp, 2.0, 1.0, out)
+    np.testing.assert_array_equal(out, held)
+    assert np.all(np.isfinite(prev)) and np.all(np.isfinite(lp))
+
+
+# -------------------------------------------------------- identification
+def _ident_state(n=20, method=SAGE_HUSA, tau=0.002, r_min=0.5, settle=None, X0=(50e3, 0.0)):
+    a, c1 = foh_lag_coefficients(tau, T)
+    if settle is None:
+        settle = math.ceil(5 * tau / T)
+    s = np.zeros(ID_STATE_SIZE)
+    s[ID_R] = r_min**2
+    lam = 0.98 if method == SAGE_HUSA else 0.999
+    ip = np.array([method, n, lam, r_min**2, 0.0, 1e-6, 1e-5, 1e12, settle])
+    return dict(
+        X=np.array(X0, dtype=float),
+        P=np.diag([5e4**2, 500.0**2]),
+        s=s,
+        zi=np.zeros((6, 2)),
+        buf=np.zeros((n + 1, 9)),
+        lag=np.array([a, c1]),
+        ip=ip,
+        X0=np.array(X0, dtype=float),
+        P0=np.array([5e4**2, 500.0**2]),
+        Q=np.zeros(2),
+    )
+
+
+def _feed(state, F, p, v, contact):
+    X, P = state["X"], state["P"]
+    started_prev = False
+    for k in range(len(F)):
+        started = contact[k] and not started_prev
+        started_prev = contact[k]
+        identify_step(
+            tuple(F[k]), tuple(p[k]), tuple(v[k]), bool(contact[k]), started, X, P,
+            state["s"], state["zi"], state["buf"], state["lag"], state["ip"], state["X0"],
+            state["P0"], state["Q"],
+        )  # fmt: skip
+    return X
+
+
+def _synthetic_contact(k, c, tau, noise=0.0, seed=0, n=3000):
+    """A well-excited spring-damper contact, measured through the sensor lag."""
+    t = np.arange(n) * T
+    pen = 1e-3 + 4e-4 * np.sin(2 * np.pi * 2.5 * t) + 1e-4 * np.sin(2 * np.pi * 7.0 * t)
+    pen_dot = 4e-4 * 2 * np.pi * 2.5 * np.cos(
+        2 * np.pi * 2.5 * t
+    ) + 1e-4 * 2 * np.pi * 7.0 * np.cos(2 * np.pi * 7.0 * t)
+    direction = np.array([0.8, -0.6, 0.0])  # an oblique contact normal
+    p = np.outer(pen, direction) + np.array([-0.13, 0.02, 0.0])
+    v = np.outer(pen_dot, direction)
+    F = np.zeros((n, 6))
+    F[:, 0:3] = np.outer(k * pen + c * pen_dot, direction)
+    F_mea = _sensor(F, tau, noise_sigma=noise, seed=seed)[:, 0:3]
+    return F_mea, p, v, np.ones(n, dtype=bool)
+
+
+@pytest.mark.parametrize("method", [SAGE_HUSA, RLS], ids=["sage-husa", "rls"])
+def test_identifier_recovers_a_synthetic_spring_damper(method):
+    """Without noise the identifier recovers k and c of a linear contact
+    measured through the sensor lag to 1 % (here to 1e-4)."""
+    k, c = 78_630.0, 150.0
+    F, p, v, contact = _synthetic_contact(k, c, 0.002)
+    X = _feed(_ident_state(method=method), F, p, v, contact)
+    assert X[0] == pytest.approx(k, rel=1e-2), "stiffness"
+    assert X[1] == pytest.approx(c, rel=1e-2), "damping"
+    assert X[0] == pytest.approx(k, rel=1e-4) and X[1] == pytest.approx(c, rel=1e-3)
+
+
+def test_identifier_under_noise_is_unbiased_and_r_stays_above_its_floor():
+    k, c = 70_000.0, 100.0
+    est = []
+    for seed in range(4):
+        F, p, v, contact = _synthetic_contact(k, c, 0.002, noise=0.5, seed=seed)
+        state = _ident_state()
+        est.append(_feed(state, F, p, v, contact).copy())
+        assert state["s"][ID_R] >= 0.5**2, "Sage-Husa R must stay at or above its floor"
+        assert state["s"][ID_UPDATES] > 2000
+        P = state["P"]
+        assert P[0, 1] == P[1, 0] and np.all(np.linalg.eigvalsh(P) > 0), "P must stay SPD"
+    est = np.array(est)
+    assert np.mean(est[:, 0]) == pytest.approx(k, rel=0.01)
+    assert np.mean(est[:, 1]) == pytest.approx(c, rel=0.15)
+
+
+def test_identifier_waits_out_the_window_and_ignores_free_flight():
+    F, p, v, contact = _synthetic_contact(70_000.0, 100.0, 0.002, n=200)
+    contact[:] = False
+    contact[100:] = True
+    state = _ident_state(n=20)
+    _feed(state, F, p, v, contact)
+    # updates only from tick 100 + n + settle (= 10) + 1 on
+    assert state["s"][ID_UPDATES] == 200 - (100 + 20 + 10 + 1) + 1
+
+
+def test_identifier_ignores_non_finite_samples():
+    state = _ident_state()
+    F, p, v, contact = _synthetic_contact(70_000.0, 100.0, 0.002, n=600)
+    F[300, 0] = np.nan
+    v[310, 2] = np.inf
+    X = _feed(state, F, p, v, contact)
+    assert np.all(np.isfinite(X)) and np.all(np.isfinite(state["zi"]))
+    assert X[0] == pytest.approx(70_000.0, rel=1e-3)
+
+
+@given(
+    h0=st.floats(-1e-2, 1e-2),
+    h1=st.floats(-1e-1, 1e-1),
+    z=st.floats(-1e3, 1e3),
+    r=st.floats(1e-6, 1e4),
+)
+@settings(max_examples=200, deadline=None)
+def test_sage_husa_update_keeps_R_positive_and_P_symmetric_psd(h0, h1, z, r):
+    X = np.array([5e4, 10.0])
+    P = np.array([[2.5e9, 1e3], [1e3, 2.5e5]])
+    s = np.zeros(ID_STATE_SIZE)
+    s[ID_R] = r
+    for _ in range(3):
+        e = sage_husa_update(X, P, s, h0, h1, z, np.array([25.0, 0.01]), 0.97, 1e-4)
+        assert math.isfinite(e)
+    assert s[ID_R] >= 1e-4
+    assert P[0, 1] == P[1, 0]
+    assert np.all(np.linalg.eigvalsh(P) >= -1e-9 * np.trace(P))
+    assert np.all(np.isfinite(X))
+
+
+# ------------------------------------------------------ observer/controller
+def _po_run(F_seq, v_seq, c_seq, split, interval, F_max=20.0, ratio=1.5, v_eps=1e-5):
+    st_ = np.zeros(PO_STATE_SIZE)
+    out = []
+    started = True
+    for F, v, c in zip(F_seq, v_seq, c_seq, strict=True):
+        E_prev_after = st_[PO_DEFICIT]
+        Fa = passivity_step(
+            tuple(F), tuple(v), c, True, started, split, interval, T, v_eps, 0.1, F_max, ratio, st_
+        )
+        out.append((np.array(Fa), st_[PO_E_OBS], st_[PO_DEFICIT], st_[PO_AT_BOUND], E_prev_after,
+                    started))  # fmt: skip
+        started = False
+    return out
+
+
+vec3 = st.tuples(*(st.floats(-1.0, 1.0),) * 3)
+
+
+@given(
+    F=st.lists(
+        st.tuples(st.floats(-500, 500), st.floats(-50, 50), st.floats(-50, 50)),
+        min_size=2,
+        max_size=40,
+    ),  # fmt: skip
+    v=st.lists(
+        st.tuples(st.floats(-0.1, 0.1), st.floats(-0.01, 0.01), st.floats(-0.01, 0.01)),
+        min_size=40,
+        max_size=40,
+    ),  # fmt: skip
+    c=st.floats(0.0, 500.0),
+    split=st.booleans(),
+    F_max=st.floats(1.0, 500.0),
+)
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_controller_invariants_on_arbitrary_inputs(F, v, c, split, F_max):
+    """For any force/velocity sequence: the controller force is finite and
+    bounded; after it acts the observer is >= 0, or the controller is at its
+    bound and the deficit did not grow (Eq. 8 with Eq. 11-13's guards)."""
+    v = v[: len(F)]
+    res = _po_run(F, v, [c] * len(F), split, False, F_max=F_max)
+    for k, (Fa, E, D, at_bound, D_prev, started) in enumerate(res):
+        assert np.all(np.isfinite(Fa)) and math.isfinite(E) and math.isfinite(D)
+        Fk, vk = np.array(F[k]), np.array(v[k])
+        if not split:
+            Fek = Fk
+        elif vk @ Fk > 0.0:  # Eq. 9, compression: the previous sample
+            Fek = np.array(F[k - 1]) - c * np.array(v[k - 1]) if k else np.zeros(3)
+        else:
+            Fek = Fk - c * vk
+        bound = max(F_max, 1.5 * np.linalg.norm(Fek))
+        assert np.linalg.norm(Fa) <= bound * (1 + 1e-12), f"tick {k}: |F_a| above its bound"
+        if at_bound < 0.5:
+            assert D >= -1e-9, f"tick {k}: deficit {D:.3e} J left although not at the bound"
+        elif not started:
+            assert D >= D_prev - 1e-9, f"tick {k}: deficit grew at the bound {D_prev} -> {D}"
+
+
+def test_controller_zero_velocity_and_nan_give_no_force():
+    st_ = np.zeros(PO_STATE_SIZE)
+    # make a deficit: restitution with energy out of the port
+    passivity_step((100.0, 0.0, 0.0), (-0.02, 0.0, 0.0), 0.0, True, True, False, False, T, 1e-5, 0.1,
+                   20.0, 1.5, st_)  # fmt: skip
+    assert st_[PO_E_OBS] < 0.0 or st_[PO_DEFICIT] >= 0.0
+    Fa = passivity_step((100.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, True, False, False, False, T, 1e-5, 0.1,
+                        20.0, 1.5, st_)  # fmt: skip
+    assert np.all(np.isfinite(Fa))
+    state_before = st_.copy()
+    Fa = passivity_step((np.nan, 0.0, 0.0), (0.01, 0.0, 0.0), 0.0, True, False, False, False, T, 1e-5,
+                        0.1, 20.0, 1.5, st_)  # fmt: skip
+    assert Fa == (0.0, 0.0, 0.0)
+    np.testing.assert_array_equal(np.nan_to_num(st_[:3]), np.nan_to_num(state_before[:3]))
+    Fa = passivity_step((10.0, 0.0, 0.0), (np.inf, 0.0, 0.0), np.nan, True, False, True, False, T, 1e-5,
+                        0.1, 20.0, 1.5, st_)  # fmt: skip
+    assert Fa == (0.0, 0.0, 0.0)
+
+
+def test_controller_dissipates_exactly_the_deficit_in_1d():
+    """1-D restitution with a known deficit: Eq. 12-13 give F_a = -E / (v T)."""
+    st_ = np.zeros(PO_STATE_SIZE)
+    passivity_step((50.0, 0.0, 0.0), (0.02, 0.0, 0.0), 0.0, True, True, False, False, T, 1e-5, 0.1,
+                   1e6, 1.5, st_)  # fmt: skip
+    Fa = passivity_step((60.0, 0.0, 0.0), (-0.03, 0.0, 0.0), 0.0, True, False, False, False, T, 1e-5,
+                        0.1, 1e6, 1.5, st_)  # fmt: skip
+    E = 50.0 * 0.02 * T + 60.0 * -0.03 * T
+    assert st_[PO_E_OBS] == pytest.approx(E)
+    assert E < 0
+    assert Fa[0] == pytest.approx(-E / (-0.03 * T))
+    assert st_[PO_DEFICIT] == pytest.approx(0.0, abs=1e-15)
+    assert Fa[0] * -0.03 > 0, "the controller force must oppose the motion (dissipate)"
+
+
+def test_out_of_contact_the_observer_is_silent():
+    st_ = np.zeros(PO_STATE_SIZE)
+    Fa = passivity_step((100.0, 0.0, 0.0), (-0.02, 0.0, 0.0), 0.0, False, False, False, False, T, 1e-5,
+                        0.1, 20.0, 1.5, st_)  # fmt: skip
+    assert Fa == (0.0, 0.0, 0.0) and st_[PO_E_OBS] == 0.0
