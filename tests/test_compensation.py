@@ -279,32 +279,35 @@ def test_controller_invariants_on_arbitrary_inputs(F, v, c, split, F_max):
             assert D >= D_prev - 1e-9, f"tick {k}: deficit grew at the bound {D_prev} -> {D}"
 
 
+def _pc(st_, F, v, c=0.0, contact=True, started=False, split=False, F_max=20.0):
+    """One passivity_step with the default guards (tdpa-like unless ``split``)."""
+    F = tuple(float(x) for x in F)
+    v = tuple(float(x) for x in v)
+    return passivity_step(
+        F, v, float(c), contact, started, split, False, T, 1e-5, 0.1, F_max, 1.5, st_
+    )
+
+
 def test_controller_zero_velocity_and_nan_give_no_force():
     st_ = np.zeros(PO_STATE_SIZE)
     # make a deficit: restitution with energy out of the port
-    passivity_step((100.0, 0.0, 0.0), (-0.02, 0.0, 0.0), 0.0, True, True, False, False, T, 1e-5, 0.1,
-                   20.0, 1.5, st_)  # fmt: skip
+    _pc(st_, (100, 0, 0), (-0.02, 0, 0), started=True)
     assert st_[PO_E_OBS] < 0.0 or st_[PO_DEFICIT] >= 0.0
-    Fa = passivity_step((100.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, True, False, False, False, T, 1e-5, 0.1,
-                        20.0, 1.5, st_)  # fmt: skip
+    Fa = _pc(st_, (100, 0, 0), (0, 0, 0))
     assert np.all(np.isfinite(Fa))
     state_before = st_.copy()
-    Fa = passivity_step((np.nan, 0.0, 0.0), (0.01, 0.0, 0.0), 0.0, True, False, False, False, T, 1e-5,
-                        0.1, 20.0, 1.5, st_)  # fmt: skip
+    Fa = _pc(st_, (np.nan, 0, 0), (0.01, 0, 0))
     assert Fa == (0.0, 0.0, 0.0)
     np.testing.assert_array_equal(np.nan_to_num(st_[:3]), np.nan_to_num(state_before[:3]))
-    Fa = passivity_step((10.0, 0.0, 0.0), (np.inf, 0.0, 0.0), np.nan, True, False, True, False, T, 1e-5,
-                        0.1, 20.0, 1.5, st_)  # fmt: skip
+    Fa = _pc(st_, (10, 0, 0), (np.inf, 0, 0), c=np.nan, split=True)
     assert Fa == (0.0, 0.0, 0.0)
 
 
 def test_controller_dissipates_exactly_the_deficit_in_1d():
     """1-D restitution with a known deficit: Eq. 12-13 give F_a = -E / (v T)."""
     st_ = np.zeros(PO_STATE_SIZE)
-    passivity_step((50.0, 0.0, 0.0), (0.02, 0.0, 0.0), 0.0, True, True, False, False, T, 1e-5, 0.1,
-                   1e6, 1.5, st_)  # fmt: skip
-    Fa = passivity_step((60.0, 0.0, 0.0), (-0.03, 0.0, 0.0), 0.0, True, False, False, False, T, 1e-5,
-                        0.1, 1e6, 1.5, st_)  # fmt: skip
+    _pc(st_, (50, 0, 0), (0.02, 0, 0), started=True, F_max=1e6)
+    Fa = _pc(st_, (60, 0, 0), (-0.03, 0, 0), F_max=1e6)
     E = 50.0 * 0.02 * T + 60.0 * -0.03 * T
     assert st_[PO_E_OBS] == pytest.approx(E)
     assert E < 0
@@ -315,6 +318,5 @@ def test_controller_dissipates_exactly_the_deficit_in_1d():
 
 def test_out_of_contact_the_observer_is_silent():
     st_ = np.zeros(PO_STATE_SIZE)
-    Fa = passivity_step((100.0, 0.0, 0.0), (-0.02, 0.0, 0.0), 0.0, False, False, False, False, T, 1e-5,
-                        0.1, 20.0, 1.5, st_)  # fmt: skip
+    Fa = _pc(st_, (100, 0, 0), (-0.02, 0, 0), contact=False)
     assert Fa == (0.0, 0.0, 0.0) and st_[PO_E_OBS] == 0.0
