@@ -44,8 +44,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from ._jit import kernel
 from .math3d import cross, dot, sub
 
 __all__ = [
@@ -60,7 +60,7 @@ __all__ = [
 FACE_SIZE = 10
 
 
-@njit(cache=True)
+@kernel
 def step_damping(p, p_max, c):
     """Step damping law of Eq. 24 [N s/m].
 
@@ -76,7 +76,7 @@ def step_damping(p, p_max, c):
     return c * s * s * (3.0 - 2.0 * s)
 
 
-@njit(cache=True)
+@kernel
 def normal_force(p, p_dot, k, c, p_max, unilateral):
     """Normal contact force of Eq. 23 [N] at penetration ``p`` [m], rate ``p_dot`` [m/s].
 
@@ -91,7 +91,7 @@ def normal_force(p, p_dot, k, c, p_max, unilateral):
     return f
 
 
-@njit(cache=True)
+@kernel
 def penetration(faces, x_S):
     """Largest penetration [m] over the faces and its face index (-1 if no face).
 
@@ -108,7 +108,7 @@ def penetration(faces, x_S):
     return best, idx
 
 
-@njit(cache=True)
+@kernel
 def contact_wrench(faces, x_S, v_S):
     """Sensor wrench of the contact for a tip at ``x_S`` moving at ``v_S``.
 

@@ -55,8 +55,8 @@ All kernels are real-time safe (no allocation), called every tick.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from ._jit import kernel
 from .math3d import (
     add,
     cross,
@@ -102,7 +102,7 @@ RK4 = 1
 
 
 # ------------------------------------------------------------------ one body
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _mat3_vec(A, i, v):
     """``A[i] @ v`` for a (n, 3, 3) array without allocation."""
     return (
@@ -112,7 +112,7 @@ def _mat3_vec(A, i, v):
     )
 
 
-@njit(cache=True)
+@kernel
 def _omega_dot(omega_B, tau_B, inertia, inertia_inv, i):
     """Euler's rotational equation (Eq. 4): ``I^-1 (tau - omega x I omega)``."""
     h = _mat3_vec(inertia, i, omega_B)
@@ -120,7 +120,7 @@ def _omega_dot(omega_B, tau_B, inertia, inertia_inv, i):
     return _mat3_vec(inertia_inv, i, rhs)
 
 
-@njit(cache=True)
+@kernel
 def body_derivative(x, F_N, tau_N, mass, inertia, inertia_inv, i):
     """Time derivative of one body's 13-state under a wrench about its CoM.
 
@@ -153,7 +153,7 @@ def body_derivative(x, F_N, tau_N, mass, inertia, inertia_inv, i):
     )  # fmt: skip
 
 
-@njit(cache=True)
+@kernel
 def body_row(bodies, i):
     """Body ``i``'s 13-state as a tuple (no allocation)."""
     b = bodies[i]
@@ -162,7 +162,7 @@ def body_row(bodies, i):
     )  # fmt: skip
 
 
-@njit(cache=True)
+@kernel
 def _axpy13(x, a, k):
     return (
         x[0] + a * k[0], x[1] + a * k[1], x[2] + a * k[2], x[3] + a * k[3],
@@ -172,7 +172,7 @@ def _axpy13(x, a, k):
     )  # fmt: skip
 
 
-@njit(cache=True)
+@kernel
 def step_body(bodies, i, F_N, tau_N, mass, inertia, inertia_inv, dt, integrator):
     """Advance body ``i`` of ``bodies`` (in place) by ``dt`` [s].
 
@@ -214,7 +214,7 @@ def step_body(bodies, i, F_N, tau_N, mass, inertia, inertia_inv, dt, integrator)
 
 
 # --------------------------------------------------------------- geometry
-@njit(cache=True)
+@kernel
 def wrench_about_com(F_S, M_S, R_N_S, p_N_S, r_N_com):
     """Move a sensor-frame wrench to a CoM in inertial axes (Eq. 5-6).
 
@@ -237,7 +237,7 @@ def wrench_about_com(F_S, M_S, R_N_S, p_N_S, r_N_com):
     return F_N, add(M_N, cross(r, F_N))
 
 
-@njit(cache=True)
+@kernel
 def sensor_pose(bodies, R_tc_S, p_tc_S):
     """Pose ``T_N_S`` of the sensor frame fixed on the target: ``T_N_tc T_tc_S``."""
     b = bodies[TARGET]
@@ -246,7 +246,7 @@ def sensor_pose(bodies, R_tc_S, p_tc_S):
     return mat_mul(R_N_tc, R_tc_S), p
 
 
-@njit(cache=True)
+@kernel
 def tool_pose(bodies, R_sc_tool, p_sc_tool):
     """Pose ``T_N_tool`` of the servicer's docking tool (rod tip): ``T_N_sc T_sc_tool``."""
     b = bodies[SERVICER]
@@ -255,7 +255,7 @@ def tool_pose(bodies, R_sc_tool, p_sc_tool):
     return mat_mul(R_N_sc, R_sc_tool), p
 
 
-@njit(cache=True)
+@kernel
 def tool_relative_state(bodies, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool):
     """Relative pose and twist of the servicer's tool w.r.t. the target's sensor frame.
 
@@ -286,7 +286,7 @@ def tool_relative_state(bodies, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool):
     return R_S_tool, p_S_tool, v_S, omega_S
 
 
-@njit(cache=True)
+@kernel
 def _pair_derivative(xt, xs, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv):
     """Derivatives of both bodies with the wrench applied at the *current*
     sensor origin of the stage state (so that dL/dt = 0 at every stage)."""
@@ -302,7 +302,7 @@ def _pair_derivative(xt, xs, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_in
     return kt, ks
 
 
-@njit(cache=True)
+@kernel
 def step_two_bodies(bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, dt, integrator):
     """One integration step of both satellites under the contact wrench (Eq. 3-6).
 
@@ -346,7 +346,7 @@ def step_two_bodies(bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv
 
 
 # ------------------------------------------------------ conserved quantities
-@njit(cache=True)
+@kernel
 def linear_momentum(bodies, mass):
     """Total linear momentum ``sum m v`` [kg m/s], inertial axes."""
     px = py = pz = 0.0
@@ -357,7 +357,7 @@ def linear_momentum(bodies, mass):
     return (px, py, pz)
 
 
-@njit(cache=True)
+@kernel
 def angular_momentum(bodies, mass, inertia):
     """Total angular momentum about the inertial origin [kg m^2/s].
 
@@ -374,7 +374,7 @@ def angular_momentum(bodies, mass, inertia):
     return L
 
 
-@njit(cache=True)
+@kernel
 def kinetic_energy(bodies, mass, inertia):
     """Total kinetic energy ``sum 1/2 m v.v + 1/2 omega.I omega`` [J]."""
     E = 0.0

@@ -21,8 +21,7 @@ kinematics of Eq. 16-17. All functions are real-time safe.
 
 from __future__ import annotations
 
-from numba import njit
-
+from ._jit import kernel
 from .math3d import add, mat_mul, mat_T_vec, mat_vec, sub
 from .robot.kinematics import fk, point_velocity
 
@@ -32,7 +31,7 @@ N_AXES = 7
 RAIL_AXIS = 6
 
 
-@njit(cache=True)
+@kernel
 def servo_response(q, qd, u, alpha, qd_max, qdd_max, dt):
     """Advance every axis one tick toward its delayed command ``u`` (in place).
 
@@ -61,7 +60,7 @@ def servo_response(q, qd, u, alpha, qd_max, qdd_max, dt):
     return n_sat
 
 
-@njit(cache=True)
+@kernel
 def robot_tool_state(dh, q, qd, p_lab_mount, R_ee_tool, p_ee_tool, R_lab_S, p_lab_S):
     """Tool (rod tip) pose and twist from the robot's joint state, sensor frame.
 

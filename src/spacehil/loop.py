@@ -11,8 +11,10 @@ One tick ``k`` (time ``t = k T``; time is an integer tick, never accumulated):
    last finite one is held and the fault counted.
 3. **Contact gate**: ``||F_mea||`` against ``force_on``/``force_off`` with
    hysteresis.
-4. **Compensation** (the strategy slot): ``none`` passes the measured wrench
-   straight to the dynamics.
+4. **Compensation** (the strategy slot, :mod:`spacehil.compensation.chain`):
+   lead (Eq. 10), identification (Eq. 16-22), passivity observer and
+   controller (Eq. 8-15), as the scenario's strategy switches them on;
+   ``none`` passes the measured wrench straight to the dynamics.
 5. **Port bookkeeping**: port velocity ``v_des`` (the model's tool velocity
    relative to the target at tick ``k``) and the port energy
    ``E(k) = sum F.v T`` (Eq. 7; ``P = F.v`` is the power into the environment).
@@ -33,8 +35,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from ._jit import kernel
 from .compensation.chain import compensate
 from .compensation.identification import ID_UPDATED
 from .compensation.passivity import PO_AT_BOUND, PO_DAMPING, PO_DEFICIT, PO_E_OBS, PO_E_PC
@@ -176,7 +178,7 @@ C_PCB = _IDX["pc_at_bound"]
 C_PCF = _IDX["pc_Fx_N"]
 
 
-@njit(cache=True)
+@kernel
 def _write_pose_twist(row, c0, R, p, v, w):
     q = mat_to_quat(R)
     row[c0 + 0] = p[0]
@@ -194,7 +196,7 @@ def _write_pose_twist(row, c0, R, p, v, w):
     row[c0 + 12] = w[2]
 
 
-@njit(cache=True)
+@kernel
 def relative_kinetic_energy(bodies, mass, inertia):
     """Kinetic energy of both satellites in the system's CoM frame [J].
 
@@ -208,7 +210,7 @@ def relative_kinetic_energy(bodies, mass, inertia):
     return kinetic_energy(bodies, mass, inertia) - 0.5 * M * (vx * vx + vy * vy + vz * vz)
 
 
-@njit(cache=True)
+@kernel(inline="always")
 def command_from_bodies(m, d, bodies):
     """Joint + rail command that renders ``bodies``' relative tool pose (step 7).
 
@@ -250,7 +252,7 @@ def command_from_bodies(m, d, bodies):
     return STATUS_OK
 
 
-@njit(cache=True)
+@kernel(inline="always")
 def _push_command(d):
     n = d.cmd_buf.shape[0]
     h = (d.ints[I_CMD_HEAD] + 1) % n
@@ -259,7 +261,7 @@ def _push_command(d):
     d.ints[I_CMD_HEAD] = h
 
 
-@njit(cache=True)
+@kernel(inline="always")
 def _robot_follow(m, d):
     """Facility step 1a: every axis follows its own delayed command."""
     n = d.cmd_buf.shape[0]
@@ -278,7 +280,7 @@ def _robot_follow(m, d):
         d.ints[I_LIMITED_AXIS_TICKS] += 1
 
 
-@njit(cache=True)
+@kernel
 def _ramp(j, n_ramp):
     """Smoothstep velocity fraction 0 -> 1 over the first ``n_ramp`` pre-roll ticks."""
     if j >= n_ramp:
@@ -287,7 +289,7 @@ def _ramp(j, n_ramp):
     return x * x * (3.0 - 2.0 * x)
 
 
-@njit(cache=True)
+@kernel
 def preroll(m, d, n_warm):
     """Bring the robot from rest into steady free-flight following before t = 0.
 
@@ -339,7 +341,7 @@ def preroll(m, d, n_warm):
     return STATUS_OK
 
 
-@njit(cache=True)
+@kernel(inline="always")
 def tick(m, d, noise, row):
     """One HIL tick (module docstring, steps 1-7). Real-time safe.
 
@@ -473,7 +475,7 @@ def tick(m, d, noise, row):
     return STATUS_OK
 
 
-@njit(cache=True)
+@kernel
 def run_ticks(m, d, noise, log):
     """Run ``len(noise)`` ticks, logging row ``i`` of ``log`` per tick.
 

@@ -25,7 +25,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from ._jit import kernel
 
 __all__ = [
     "add",
@@ -64,31 +65,31 @@ IDENTITY_R = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 
 # --------------------------------------------------------------------- vectors
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def add(a, b):
     """``a + b`` for 3-vectors."""
     return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def sub(a, b):
     """``a - b`` for 3-vectors."""
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def scale(s, a):
     """``s * a`` for a scalar ``s`` and a 3-vector ``a``."""
     return (s * a[0], s * a[1], s * a[2])
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def dot(a, b):
     """Inner product of two 3-vectors."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def cross(a, b):
     """Cross product ``a x b`` of two 3-vectors."""
     return (
@@ -98,14 +99,14 @@ def cross(a, b):
     )
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def norm(a):
     """Euclidean norm of a 3-vector."""
     return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
 
 
 # -------------------------------------------------------------------- matrices
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def mat_vec(R, v):
     """``R @ v`` for a row-major 9-tuple ``R``."""
     return (
@@ -115,7 +116,7 @@ def mat_vec(R, v):
     )
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def mat_T_vec(R, v):
     """``R.T @ v`` for a row-major 9-tuple ``R``."""
     return (
@@ -125,7 +126,7 @@ def mat_T_vec(R, v):
     )
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def mat_mul(A, B):
     """``A @ B`` for row-major 9-tuples."""
     return (
@@ -141,20 +142,20 @@ def mat_mul(A, B):
     )
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def mat_T(A):
     """Transpose of a row-major 9-tuple."""
     return (A[0], A[3], A[6], A[1], A[4], A[7], A[2], A[5], A[8])
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def mat_T_mul(A, B):
     """``A.T @ B`` for row-major 9-tuples."""
     return mat_mul(mat_T(A), B)
 
 
 # ----------------------------------------------------------------- quaternions
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def quat_mul(p, q):
     """Hamilton product ``p ⊗ q`` of scalar-first quaternions."""
     pw, px, py, pz = p
@@ -167,13 +168,13 @@ def quat_mul(p, q):
     )
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def quat_conj(q):
     """Conjugate (inverse of a unit quaternion), scalar-first."""
     return (q[0], -q[1], -q[2], -q[3])
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def quat_normalize(q):
     """Unit quaternion in the direction of ``q`` (scalar-first).
 
@@ -187,7 +188,7 @@ def quat_normalize(q):
     return (q[0] * inv, q[1] * inv, q[2] * inv, q[3] * inv)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def quat_to_mat(q):
     """Rotation matrix (row-major 9-tuple) of a unit quaternion ``(w, x, y, z)``."""
     w, x, y, z = q
@@ -207,7 +208,7 @@ def quat_to_mat(q):
     )
 
 
-@njit(cache=True)
+@kernel
 def mat_to_quat(R):
     """Unit quaternion ``(w, x, y, z)`` with ``w >= 0`` of a rotation matrix.
 
@@ -244,13 +245,13 @@ def mat_to_quat(R):
     return quat_normalize((w, x, y, z))
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def quat_rotate(q, v):
     """Rotate the 3-vector ``v`` by the unit quaternion ``q`` (``R(q) @ v``)."""
     return mat_vec(quat_to_mat(q), v)
 
 
-@njit(cache=True)
+@kernel
 def quat_exp(phi):
     """Unit quaternion of the rotation vector ``phi`` [rad] (exponential map).
 
@@ -269,7 +270,7 @@ def quat_exp(phi):
     return (c, s * phi[0], s * phi[1], s * phi[2])
 
 
-@njit(cache=True)
+@kernel
 def quat_integrate(q, omega_B, dt):
     """Attitude after ``dt`` seconds at constant body rate ``omega_B`` [rad/s].
 
@@ -281,13 +282,13 @@ def quat_integrate(q, omega_B, dt):
 
 
 # ------------------------------------------------------------------ transforms
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def tf_mul(R_ab, p_ab, R_bc, p_bc):
     """Compose ``T_a_c = T_a_b T_b_c``; returns ``(R_a_c, p_a_c)``."""
     return mat_mul(R_ab, R_bc), add(mat_vec(R_ab, p_bc), p_ab)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def tf_inv(R_ab, p_ab):
     """Inverse ``T_b_a`` of ``T_a_b``; returns ``(R_b_a, p_b_a)``."""
     R_ba = mat_T(R_ab)
@@ -295,13 +296,13 @@ def tf_inv(R_ab, p_ab):
     return R_ba, (-p[0], -p[1], -p[2])
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def tf_apply(R_ab, p_ab, x_b):
     """Point ``x`` given in ``b`` expressed in ``a``: ``R_a_b x_b + p_a_b``."""
     return add(mat_vec(R_ab, x_b), p_ab)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def shift_wrench(F, M, r):
     """Moment of a wrench about a new point (Eq. 6's lever-arm term).
 
@@ -311,13 +312,13 @@ def shift_wrench(F, M, r):
     return add(M, cross(r, F))
 
 
-@njit(cache=True)
+@kernel
 def mat_from_array(A):
     """Row-major 9-tuple from a (3, 3) array (reads only; no allocation)."""
     return (A[0, 0], A[0, 1], A[0, 2], A[1, 0], A[1, 1], A[1, 2], A[2, 0], A[2, 1], A[2, 2])
 
 
-@njit(cache=True)
+@kernel
 def tf_from_array(T):
     """``(R, p)`` tuples from a (4, 4) homogeneous transform array."""
     return (
@@ -357,7 +358,7 @@ def rpy_to_mat(roll: float, pitch: float, yaw: float) -> np.ndarray:
     )
 
 
-@njit(cache=True)
+@kernel
 def rot_angle_between(R_a, R_b):
     """Angle [rad] of the rotation ``R_a^T R_b`` (geodesic distance), in [0, pi].
 

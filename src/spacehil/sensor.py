@@ -25,7 +25,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from ._jit import kernel
 
 __all__ = ["lag_coefficient", "foh_lag_coefficients", "sensor_measure"]
 
@@ -49,7 +50,7 @@ def foh_lag_coefficients(time_constant_s: float, dt: float) -> tuple[float, floa
     return a, 1.0 - (1.0 - a) * time_constant_s / dt
 
 
-@njit(cache=True)
+@kernel
 def sensor_measure(
     w_true, buf, head, filt, u_prev, a, c1, noise, sigma, bias, saturation, quantum, out
 ):

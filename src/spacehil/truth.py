@@ -20,10 +20,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 from scipy.integrate import solve_ivp
 from scipy.optimize import minimize_scalar
 
+from ._jit import kernel
 from .contact import contact_wrench
 from .dynamics import (
     SERVICER,
@@ -39,7 +39,7 @@ from .math3d import dot, scale, sub
 __all__ = ["TruthResult", "simulate_truth", "truth_derivative", "Collision"]
 
 
-@njit(cache=True)
+@kernel
 def truth_derivative(y, mass, inertia, inertia_inv, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool, faces):
     """``dy/dt`` of both satellites (26 states) under the contact wrench."""
     bodies = y.reshape(2, 13)
@@ -63,7 +63,7 @@ def truth_derivative(y, mass, inertia, inertia_inv, R_tc_S, p_tc_S, R_sc_tool, p
     return out
 
 
-@njit(cache=True)
+@kernel
 def _port_state(y, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool, faces):
     """Tool position/velocity (sensor frame), wrench and penetration per face."""
     bodies = y.reshape(2, 13)

@@ -12,8 +12,7 @@ all strategies share one compiled tick. Real-time safe, called every tick.
 
 from __future__ import annotations
 
-from numba import njit
-
+from .._jit import kernel
 from ..math3d import cross
 from .identification import identify_step
 from .lead import lead_compensate
@@ -22,7 +21,7 @@ from .passivity import passivity_step
 __all__ = ["compensate"]
 
 
-@njit(cache=True)
+@kernel(inline="always")
 def compensate(m, d, p_act, v_act, p_des, v_des, in_contact, contact_started):
     """Run the strategy's blocks on this tick's measured wrench ``d.w_valid``.
 

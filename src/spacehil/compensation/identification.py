@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from .._jit import kernel
 
 __all__ = [
     "SAGE_HUSA",
@@ -85,7 +85,7 @@ ID_PRIMED = 5  # 1 once the filters were initialised on the first sample
 ID_STATE_SIZE = 6
 
 
-@njit(cache=True)
+@kernel
 def lag_replica_step(x, st, j, a, c1):
     """Channel ``j`` of the replica of the sensor's first-order-hold lag.
 
@@ -98,7 +98,7 @@ def lag_replica_step(x, st, j, a, c1):
     return y
 
 
-@njit(cache=True)
+@kernel
 def sage_husa_update(X, P, s, h0, h1, z, Q, b, R_min):
     """One Sage-Husa adaptive Kalman update of ``X = [k_d, c_d]`` (Eq. 22).
 
@@ -145,7 +145,7 @@ def sage_husa_update(X, P, s, h0, h1, z, Q, b, R_min):
     return e
 
 
-@njit(cache=True)
+@kernel
 def rls_update(X, P, h0, h1, z, lam, trace_max):
     """Recursive least squares with forgetting ``lam`` on ``z = h . X``.
 
@@ -176,7 +176,7 @@ def rls_update(X, P, h0, h1, z, lam, trace_max):
     return e
 
 
-@njit(cache=True)
+@kernel
 def _reset_estimate(X, P, X0, P0):
     X[0] = X0[0]
     X[1] = X0[1]
@@ -186,7 +186,7 @@ def _reset_estimate(X, P, X0, P0):
     P[1, 1] = P0[1]
 
 
-@njit(cache=True)
+@kernel
 def identify_step(F_mea, p, v, in_contact, contact_started, X, P, s, zi, buf, lag, ip, X0, P0, Q):
     """One tick of the identifier (Eq. 16-22, with the robustness of the module docstring).
 

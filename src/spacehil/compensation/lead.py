@@ -23,12 +23,12 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from .._jit import kernel
 
 __all__ = ["lead_compensate"]
 
 
-@njit(cache=True)
+@kernel
 def lead_compensate(w_mea, prev, lp, gain, beta, out):
     """One tick of the lead-lag of Eq. 10 on a 6-channel wrench.
 

@@ -72,7 +72,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from .._jit import kernel
 
 __all__ = [
     "passivity_step",
@@ -98,7 +98,7 @@ PO_FC_PREV = 15  # F_ek(k-1) + F_a(k-1): the observed force of the last step, 3
 PO_STATE_SIZE = 18
 
 
-@njit(cache=True)
+@kernel
 def _store_prev(st, F_s, v, c, Fa, Fek):
     for j in range(3):
         st[PO_FS_PREV + j] = F_s[j]
@@ -108,7 +108,7 @@ def _store_prev(st, F_s, v, c, Fa, Fek):
     st[PO_C_PREV] = c
 
 
-@njit(cache=True)
+@kernel
 def passivity_step(
     F_s, v, c_d, in_contact, contact_started, split, interval, T, v_eps, share_min, F_max, ratio,
     st,
@@ -199,7 +199,7 @@ def passivity_step(
     return Fa
 
 
-@njit(cache=True)
+@kernel
 def _controller(F_s, Fek, v, E, T, v_eps, share_min, F_max, ratio, st):
     """PC force for a deficit ``E < 0`` (Eq. 11-13 with the guards)."""
     need = -E

@@ -100,7 +100,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from spacehil.errors import JointLimitError, UnreachablePoseError
 from spacehil.math3d import (
@@ -111,6 +110,8 @@ from spacehil.math3d import (
     tf_from_array,
     tf_to_array,
 )
+
+from .._jit import kernel
 
 __all__ = [
     "KR_QUANTEC_R2700_DH",
@@ -215,13 +216,13 @@ _REACH_COS_TOL = 1e-12
 
 
 # ----------------------------------------------------------------- helpers (hot)
-@njit(cache=True)
+@kernel
 def wrap_angle(x):
     """Angle ``x`` [rad] wrapped to (-pi, pi]. Real-time safe."""
     return x - _TWO_PI * math.ceil((x - _PI) / _TWO_PI)
 
 
-@njit(cache=True)
+@kernel
 def dh_transform(a, alpha, d, theta):
     """Standard-DH link transform ``T_{i-1}_i`` (Eq. 1, corrected form) as ``(R, p)``.
 
@@ -251,7 +252,7 @@ def dh_transform(a, alpha, d, theta):
     return R, p
 
 
-@njit(cache=True)
+@kernel
 def _rot_dh(alpha, theta):
     ct = math.cos(theta)
     st = math.sin(theta)
@@ -260,7 +261,7 @@ def _rot_dh(alpha, theta):
     return (ct, -st * ca, st * sa, st, ct * ca, -ct * sa, 0.0, sa, ca)
 
 
-@njit(cache=True)
+@kernel
 def fk(dh, q):
     """Forward kinematics ``T_base_ee`` of the DH chain (Eq. 2).
 
@@ -298,7 +299,7 @@ def fk_array(dh, q) -> np.ndarray:
     return tf_to_array(R, p)
 
 
-@njit(cache=True)
+@kernel
 def point_velocity(dh, q, qd, p_base_point):
     """Velocity of a point fixed to the flange, and the flange angular velocity, from ``qd``.
 
@@ -344,7 +345,7 @@ def point_velocity(dh, q, qd, p_base_point):
 
 
 # ------------------------------------------------------------------------ IK
-@njit(cache=True)
+@kernel
 def _write_solution(dh, out_q, out_ok, idx, t1, t2, t3, t4, t5, t6):
     out_q[idx, 0] = wrap_angle(t1 - dh[0, 3])
     out_q[idx, 1] = wrap_angle(t2 - dh[1, 3])
@@ -355,7 +356,7 @@ def _write_solution(dh, out_q, out_ok, idx, t1, t2, t3, t4, t5, t6):
     out_ok[idx] = 1
 
 
-@njit(cache=True)
+@kernel
 def ik_all(dh, R_base_ee, p_base_ee, q_ref, out_q, out_ok):
     """All closed-form IK solutions of the 6R spherical-wrist arm for a flange pose.
 
@@ -474,7 +475,7 @@ def ik_all(dh, R_base_ee, p_base_ee, q_ref, out_q, out_ok):
     return n
 
 
-@njit(cache=True)
+@kernel
 def _nearest_in_limits(x, ref, lo, hi):
     """Value congruent to ``x`` mod 2 pi nearest ``ref`` within [lo, hi]; (value, ok)."""
     # nearest to ref overall; if outside, the congruent value just inside the violated
@@ -495,7 +496,7 @@ def _nearest_in_limits(x, ref, lo, hi):
     return v, (v >= lo and v <= hi)
 
 
-@njit(cache=True)
+@kernel
 def select_solution(out_q, out_ok, q_ref, q_limits, weights, out_sel):
     """Pick the IK solution nearest ``q_ref`` within the joint limits.
 
@@ -558,7 +559,7 @@ def select_solution(out_q, out_ok, q_ref, q_limits, weights, out_sel):
     return IK_OK
 
 
-@njit(cache=True)
+@kernel
 def branch_of(dh, q):
     """Branch index ``b`` (bit 0 shoulder, bit 1 elbow, bit 2 wrist; module doc) of ``q``.
 

@@ -27,7 +27,7 @@ Pure arithmetic on floats; ``numba.njit(cache=True)``, real-time safe.
 
 from __future__ import annotations
 
-from numba import njit
+from .._jit import kernel
 
 __all__ = [
     "RAIL_OK",
@@ -46,7 +46,7 @@ RAIL_CLAMPED_MAX = 2
 """The rule asked for ``s > s_max``; the command was clamped to ``s_max``."""
 
 
-@njit(cache=True)
+@kernel
 def _clamp(s, s_min, s_max):
     if s < s_min:
         return s_min, RAIL_CLAMPED_MIN
@@ -55,7 +55,7 @@ def _clamp(s, s_min, s_max):
     return s, RAIL_OK
 
 
-@njit(cache=True)
+@kernel
 def base_pose(R_lab_rail0, p_lab_rail0, s):
     """Pose ``T_lab_base`` of the robot base at rail position ``s`` [m].
 
@@ -76,7 +76,7 @@ def base_pose(R_lab_rail0, p_lab_rail0, s):
     return R_lab_rail0, (p_lab_rail0[0] + s, p_lab_rail0[1], p_lab_rail0[2])
 
 
-@njit(cache=True)
+@kernel
 def rail_command(x_wc_lab, s_prev, r_comfort, band, s_min, s_max):
     """Rail command for the wrist-centre x position (comfort-band rule, module doc).
 
@@ -113,7 +113,7 @@ def rail_command(x_wc_lab, s_prev, r_comfort, band, s_min, s_max):
     return _clamp(s, s_min, s_max)
 
 
-@njit(cache=True)
+@kernel
 def rail_initial(x_wc_lab, r_comfort, s_min, s_max):
     """Initial rail position: the wrist centre at the band centre, ``s = x_wc - r_comfort``.
 
