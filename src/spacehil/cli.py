@@ -1,4 +1,6 @@
-"""Command line: ``spacehil run SCENARIO [--strategy none] [--out DIR]``.
+"""Command line: ``spacehil run SCENARIO [--strategy none] [--out DIR]``,
+``spacehil compare SCENARIO [--strategies none,paper] [--out DIR]`` and
+``spacehil report DIR``.
 
 Typer for the commands, rich for the tables. ``--set key=value`` overrides a
 scenario field by its dotted path (values parsed as TOML), e.g.
@@ -131,6 +133,220 @@ def run(
     if fault is not None:
         err_console.print(f"[red]RunFault:[/red] {fault} (partial results saved)")
         raise typer.Exit(3)
+
+
+def _strategy_status(info: dict) -> str:
+    status = info.get("status", "missing")
+    if status == "ok":
+        return "ok"
+    if status == "stopped":
+        return f"[yellow]safety stop at {info.get('duration_s', 0.0):.2f} s[/yellow]"
+    if status == "fault":
+        return f"[red]FAULT at {info.get('duration_s', 0.0):.2f} s[/red]"
+    return f"[red]{info.get('message') or status}[/red]"
+
+
+N_COV_SHOWN = 5
+
+
+def print_compare_tables(manifest: dict, summaries: dict[tuple[int, str], dict | None]) -> None:
+    """Per point: one row per strategy (first CoVs, max |ΔCoV|, status) under the
+    truth's row; then one identification table over all points.
+
+    ``summaries[(point index, strategy)]`` is the run's summary (None if none).
+    """
+    name = manifest["scenario"]["name"]
+    id_rows = []
+    for p in manifest["points"]:
+        title = f"{name}: {p['label']}" if p["label"] else name
+        v0 = p.get("initial_speed_mps") or float("nan")
+        table = Table(
+            title=f"{title} - CoV per collision (v0 = {v0 * 1e3:.1f} mm/s, "
+            f"f = {p['contact_frequency_nominal_Hz']:.2f} Hz)",
+            show_lines=False,
+        )
+        table.add_column("strategy", no_wrap=True)
+        for i in range(N_COV_SHOWN):
+            table.add_column(f"CoV {i + 1}", justify="right", no_wrap=True)
+        table.add_column("n", justify="right", no_wrap=True)
+        table.add_column("max |ΔCoV|", justify="right", no_wrap=True)
+        table.add_column("status", no_wrap=False, max_width=32)
+        truth = [c.get("cov") for c in p.get("truth_collisions") or []]
+        table.add_row(
+            "[bold]truth[/bold]",
+            *[_fmt(truth[i] if i < len(truth) else None, ".4f") for i in range(N_COV_SHOWN)],
+            str(len(truth)),
+            "",
+            "ground truth (space)",
+        )
+        for strategy, info in p["runs"].items():
+            s = summaries.get((p["index"], strategy))
+            covs = [c.get("cov") for c in (s or {}).get("collisions") or []]
+            errs = [r.get("cov_error") for r in (s or {}).get("comparison") or []]
+            errs = [e for e in errs if e is not None and math.isfinite(e)]
+            table.add_row(
+                strategy,
+                *[_fmt(covs[i] if i < len(covs) else None, ".4f") for i in range(N_COV_SHOWN)],
+                str(len(covs)),
+                _fmt(max(errs) if errs else None, ".4f"),
+                _strategy_status(info),
+            )
+            if s is not None and "identification" in s:
+                id_rows.append((p, strategy, s))
+        console.print(table)
+    if not id_rows:
+        return
+    sweep = manifest.get("sweep")
+    over = f" over {sweep['parameter']}" if sweep else ""
+    table = Table(title=f"{name} - identified contact parameters{over}")
+    if sweep:
+        table.add_column("point", justify="right", no_wrap=True)
+    for col in (
+        "strategy",
+        "k_id [N/mm]",
+        "k [N/mm]",
+        "c_id [Ns/mm]",
+        "c [Ns/mm]",
+        "c_id<0",
+        "f_id [Hz]",
+        "f [Hz]",
+        "n",
+    ):
+        table.add_column(col, justify="left" if col == "strategy" else "right", no_wrap=True)
+    for p, strategy, s in id_rows:
+        ident = s["identification"]
+        contact = s["scenario"]["contact"]
+        if "stiffness_mean_N_per_m" in ident:
+            k = (
+                f"{ident['stiffness_mean_N_per_m'] * 1e-3:.2f} ± "
+                f"{ident['stiffness_std_N_per_m'] * 1e-3:.2f}"
+            )
+            c = (
+                f"{ident['damping_mean_Ns_per_m'] * 1e-3:.4f} ± "
+                f"{ident['damping_std_Ns_per_m'] * 1e-3:.4f}"
+            )
+        else:
+            k = c = "-"
+        table.add_row(
+            *([_point_value(p["value"])] if sweep else []),
+            strategy,
+            k,
+            _fmt(contact["stiffness_N_per_m"] * 1e-3, ".2f"),
+            c,
+            _fmt(contact["damping_Ns_per_m"] * 1e-3, ".4f"),
+            _fmt(ident.get("negative_damping_fraction"), ".1%"),
+            _fmt(ident.get("contact_frequency_Hz"), ".3f"),
+            _fmt(s.get("contact_frequency_nominal_Hz"), ".3f"),
+            str(ident.get("n_collisions", 0)),
+        )
+    console.print(table)
+    console.print(
+        "k_id, c_id: mean ± σ of the estimates at the end of each collision (Eq. 26); "
+        "k, c: the scenario's values; f_id: contact frequency (Eq. 25) from k_id, f: from k; "
+        "c_id<0: share of identifier updates with a negative raw damping estimate"
+    )
+
+
+def _point_value(value) -> str:
+    if isinstance(value, list | tuple):
+        return ",".join(_point_value(v) for v in value)
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _print_figures(compare_dir: Path) -> list[Path]:
+    from .figures import make_figures
+
+    skipped: list[str] = []
+    paths = make_figures(compare_dir, skipped=skipped)
+    console.print(f"figures ({len(paths)}) in {compare_dir / 'figures'}/:")
+    for path in paths:
+        console.print(f"  {path.name}")
+    for note in skipped:
+        console.print(f"  [yellow]not written:[/yellow] {note}")
+    return paths
+
+
+@app.command()
+def compare(
+    scenario: Annotated[Path, typer.Argument(help="scenario TOML file (with or without [sweep])")],
+    out: Annotated[
+        Path | None, typer.Option(help="output directory (default out/<name>_compare)")
+    ] = None,
+    strategies: Annotated[
+        str | None,
+        typer.Option(help="comma-separated strategies (default: all registered), e.g. none,paper"),
+    ] = None,
+    set_: Annotated[
+        list[str] | None, typer.Option("--set", help="override a field: key.path=value")
+    ] = None,
+    run_plots: Annotated[
+        bool, typer.Option(help="also write each run's own plots into its folder")
+    ] = True,
+) -> None:
+    """Run every strategy (and the ground truth) on SCENARIO or each point of its
+    sweep; print the comparison, save every run, comparison.csv, identification.csv
+    and the paper's figures."""
+    import time
+
+    from .compare import compare as compare_strategies
+    from .compare import parse_strategies
+    from .config import load_scenario
+
+    t0 = time.perf_counter()
+    try:
+        updates = _parse_sets(set_)
+        sc = load_scenario(scenario, **updates)
+        names = parse_strategies(strategies)
+    except ConfigError as exc:
+        err_console.print(f"[red]ConfigError:[/red] {exc}")
+        raise typer.Exit(2) from None
+    out_dir = out or Path("out") / f"{sc.name}_compare"
+    try:
+        res = compare_strategies(
+            scenario,
+            out_dir,
+            names,
+            progress=lambda msg: err_console.print(f"[dim]{msg}[/dim]"),
+            plots=run_plots,
+            quiet=False,
+            **updates,
+        )
+    except ConfigError as exc:
+        err_console.print(f"[red]ConfigError:[/red] {exc}")
+        raise typer.Exit(2) from None
+    summaries = {(p.index, name): r.summary for p in res.points for name, r in p.runs.items()}
+    manifest = res.manifest
+    print_compare_tables(manifest, summaries)
+    for label, strategy, message in res.faults:
+        where = f"{label}: " if label else ""
+        console.print(f"[red]RunFault[/red] {where}{strategy}: {message} (partial result saved)")
+    _print_figures(out_dir)
+    console.print(f"results written to {out_dir}/ ({time.perf_counter() - t0:.1f} s)")
+
+
+@app.command()
+def report(
+    compare_dir: Annotated[Path, typer.Argument(help="directory written by `spacehil compare`")],
+) -> None:
+    """Rebuild the figures of a comparison from its directory alone; print its tables."""
+    import json
+
+    from .compare import load_manifest
+
+    try:
+        manifest = load_manifest(compare_dir)
+    except ConfigError as exc:
+        err_console.print(f"[red]ConfigError:[/red] {exc}")
+        raise typer.Exit(2) from None
+    summaries = {}
+    for p in manifest["points"]:
+        for strategy, info in p["runs"].items():
+            path = compare_dir / info["path"] / "summary.json" if info.get("path") else None
+            summaries[(p["index"], strategy)] = (
+                json.loads(path.read_text()) if path is not None and path.is_file() else None
+            )
+    print_compare_tables(manifest, summaries)
+    _print_figures(compare_dir)
 
 
 @app.command()
