@@ -60,6 +60,12 @@ __all__ = [
     "STRATEGIES",
 ]
 
+#: Longest transport delay (robot, rail, sensor) in ticks: the ring buffers'
+#: fixed size in the compiled state (spacehil.model).
+MAX_DELAY_TICKS = 500
+#: Longest increment window of the identifier, in ticks.
+MAX_INCREMENT_TICKS = 200
+
 #: Compensation strategies known to the loop (the "strategy" slot of the tick).
 STRATEGIES: tuple[str, ...] = strategy_names()
 
@@ -274,7 +280,7 @@ class IdentificationConfig(_Model):
     """
 
     method: Literal["sage_husa", "rls"] = "sage_husa"
-    increment_ticks: Annotated[int, Field(ge=1, le=1000)] = 20
+    increment_ticks: Annotated[int, Field(ge=1, le=MAX_INCREMENT_TICKS)] = 20
     forgetting_factor: Annotated[float, Field(ge=0.9, lt=1.0)] = 0.98
     initial_stiffness_N_per_m: NonNegFloat = 50_000.0
     initial_damping_Ns_per_m: Finite = 0.0
@@ -400,6 +406,18 @@ class Scenario(_Model):
 
     @model_validator(mode="after")
     def _whole(self):
+        for field, delay in (
+            ("robot.transport_delay_s", self.robot.transport_delay_s),
+            ("rail.transport_delay_s", self.rail.transport_delay_s),
+            ("sensor.transport_delay_s", self.sensor.transport_delay_s),
+        ):
+            ticks = round(delay / self.sample_time_s)
+            if ticks > MAX_DELAY_TICKS:
+                raise ValueError(
+                    f"{field} must be at most {MAX_DELAY_TICKS} ticks "
+                    f"({MAX_DELAY_TICKS * self.sample_time_s:g} s at this sample time), "
+                    f"got {delay:g} s = {ticks} ticks"
+                )
         n = self.duration_s / self.sample_time_s
         if n > 2**31:
             raise ValueError(f"duration_s / sample_time_s = {n:.3g} ticks is too many")

@@ -179,21 +179,21 @@ C_PCF = _IDX["pc_Fx_N"]
 
 
 @kernel
-def _write_pose_twist(row, c0, R, p, v, w):
+def _write_pose_twist(log, i, c0, R, p, v, w):
     q = mat_to_quat(R)
-    row[c0 + 0] = p[0]
-    row[c0 + 1] = p[1]
-    row[c0 + 2] = p[2]
-    row[c0 + 3] = q[0]
-    row[c0 + 4] = q[1]
-    row[c0 + 5] = q[2]
-    row[c0 + 6] = q[3]
-    row[c0 + 7] = v[0]
-    row[c0 + 8] = v[1]
-    row[c0 + 9] = v[2]
-    row[c0 + 10] = w[0]
-    row[c0 + 11] = w[1]
-    row[c0 + 12] = w[2]
+    log[i, c0 + 0] = p[0]
+    log[i, c0 + 1] = p[1]
+    log[i, c0 + 2] = p[2]
+    log[i, c0 + 3] = q[0]
+    log[i, c0 + 4] = q[1]
+    log[i, c0 + 5] = q[2]
+    log[i, c0 + 6] = q[3]
+    log[i, c0 + 7] = v[0]
+    log[i, c0 + 8] = v[1]
+    log[i, c0 + 9] = v[2]
+    log[i, c0 + 10] = w[0]
+    log[i, c0 + 11] = w[1]
+    log[i, c0 + 12] = w[2]
 
 
 @kernel
@@ -253,8 +253,8 @@ def command_from_bodies(m, d, bodies):
 
 
 @kernel(inline="always")
-def _push_command(d):
-    n = d.cmd_buf.shape[0]
+def _push_command(m, d):
+    n = m.cmd_len
     h = (d.ints[I_CMD_HEAD] + 1) % n
     for j in range(7):
         d.cmd_buf[h, j] = d.q_cmd[j]
@@ -264,7 +264,7 @@ def _push_command(d):
 @kernel(inline="always")
 def _robot_follow(m, d):
     """Facility step 1a: every axis follows its own delayed command."""
-    n = d.cmd_buf.shape[0]
+    n = m.cmd_len
     h = d.ints[I_CMD_HEAD]
     # read the delayed command per axis without allocating
     u0 = d.cmd_buf[(h - m.axis_delay[0]) % n, 0]
@@ -289,8 +289,13 @@ def _ramp(j, n_ramp):
     return x * x * (3.0 - 2.0 * x)
 
 
+def preroll(m, d, n_warm: int) -> int:
+    """Pre-roll of :func:`_preroll` on a :class:`~spacehil.model.Model` / ``Data`` pair."""
+    return int(_preroll(m.arr, d.arr, n_warm))
+
+
 @kernel
-def preroll(m, d, n_warm):
+def _preroll(M, D, n_warm):
     """Bring the robot from rest into steady free-flight following before t = 0.
 
     The paper's step (1): the simulator follows the initial motion before the
@@ -300,7 +305,10 @@ def preroll(m, d, n_warm):
     (so the robot starts at rest on its first pose) and constant over the
     second half (so delays and lags settle). The dynamics state itself is not
     touched; the counters are reset afterwards. Returns a ``STATUS_*``.
+    ``M``, ``D``: the model's and data's 1-element record arrays.
     """
+    m = M[0]
+    d = D[0]
     tmp = d.bodies_tmp
     n_ramp = n_warm // 2
     # equivalent free-flight time of each pre-roll pose: tau_eff(n_warm) = 0
@@ -330,28 +338,30 @@ def preroll(m, d, n_warm):
             for a in range(7):
                 d.q_act[a] = d.q_cmd[a]
                 d.qd_act[a] = 0.0
-            for r in range(d.cmd_buf.shape[0]):
+            for r in range(m.cmd_len):
                 for a in range(7):
                     d.cmd_buf[r, a] = d.q_cmd[a]
         else:
             _robot_follow(m, d)
-            _push_command(d)
+            _push_command(m, d)
     d.ints[I_LIMITED_AXIS_TICKS] = 0
     d.ints[I_RAIL_FAULTS] = 0
     return STATUS_OK
 
 
 @kernel(inline="always")
-def tick(m, d, noise, row):
+def tick(m, d, noise, log, i):
     """One HIL tick (module docstring, steps 1-7). Real-time safe.
 
     Parameters
     ----------
-    m, d : Model, Data
-    noise : (6,) array
-        Standard normal draws for the sensor at this tick.
-    row : (N_COLUMNS,) array
-        Log row of this tick (written).
+    m, d : records
+        The model's and data's records (``Model.arr[0]``, ``Data.arr[0]``).
+    noise : (n, 6) array
+        Standard normal draws for the sensor; row ``i`` is this tick's.
+    log : (n, N_COLUMNS) array
+        The log; row ``i`` is this tick's (written).
+    i : int
 
     Returns
     -------
@@ -375,12 +385,13 @@ def tick(m, d, noise, row):
         d.sensor_u_prev,
         m.sensor_a,
         m.sensor_c1,
-        noise,
+        (noise[i, 0], noise[i, 1], noise[i, 2], noise[i, 3], noise[i, 4], noise[i, 5]),
         m.sensor_sigma,
         m.sensor_bias,
         m.sensor_saturation,
         m.sensor_quantum,
         d.w_mea,
+        m.sensor_len,
     )
     # 2. measurement check: hold the last finite wrench, count the fault
     finite = True
@@ -416,33 +427,33 @@ def tick(m, d, noise, row):
     M_t_tip = sub(M_true, cross(p_act, F_true))
     d.floats[F_E_PORT_ACT] += (dot(F_true, v_act) + dot(M_t_tip, w_act)) * dt
     # log (state at tick k, before the dynamics step)
-    row[C_T] = k * dt
-    _write_pose_twist(row, C_DES, R_des, p_des, v_des, w_des)
-    _write_pose_twist(row, C_ACT, R_act, p_act, v_act, w_act)
+    log[i, C_T] = k * dt
+    _write_pose_twist(log, i, C_DES, R_des, p_des, v_des, w_des)
+    _write_pose_twist(log, i, C_ACT, R_act, p_act, v_act, w_act)
     for j in range(6):
-        row[C_TRUE + j] = w_true[j]
-        row[C_MEA + j] = d.w_mea[j]
-        row[C_COMP + j] = d.w_comp[j]
-    row[C_PEN] = pen
-    row[C_CONTACT] = d.ints[I_IN_CONTACT]
-    row[C_E] = d.floats[F_E_PORT]
-    row[C_E_ACT] = d.floats[F_E_PORT_ACT]
-    row[C_KE] = relative_kinetic_energy(d.bodies, m.mass, m.inertia)
+        log[i, C_TRUE + j] = w_true[j]
+        log[i, C_MEA + j] = d.w_mea[j]
+        log[i, C_COMP + j] = d.w_comp[j]
+    log[i, C_PEN] = pen
+    log[i, C_CONTACT] = d.ints[I_IN_CONTACT]
+    log[i, C_E] = d.floats[F_E_PORT]
+    log[i, C_E_ACT] = d.floats[F_E_PORT_ACT]
+    log[i, C_KE] = relative_kinetic_energy(d.bodies, m.mass, m.inertia)
     for j in range(7):
-        row[C_Q + j] = d.q_act[j]
+        log[i, C_Q + j] = d.q_act[j]
     for j in range(6):
-        row[C_LEAD + j] = d.w_lead[j]
-    row[C_KHAT] = d.id_X[0]
-    row[C_CHAT] = d.id_X[1]
-    row[C_CUSED] = c_used
-    row[C_IDUPD] = d.id_s[ID_UPDATED]
-    row[C_EOBS] = d.po[PO_E_OBS]
-    row[C_DEF] = d.po[PO_DEFICIT]
-    row[C_EPC] = d.po[PO_E_PC]
-    row[C_PCD] = d.po[PO_DAMPING]
-    row[C_PCB] = d.po[PO_AT_BOUND]
+        log[i, C_LEAD + j] = d.w_lead[j]
+    log[i, C_KHAT] = d.id_X[0]
+    log[i, C_CHAT] = d.id_X[1]
+    log[i, C_CUSED] = c_used
+    log[i, C_IDUPD] = d.id_s[ID_UPDATED]
+    log[i, C_EOBS] = d.po[PO_E_OBS]
+    log[i, C_DEF] = d.po[PO_DEFICIT]
+    log[i, C_EPC] = d.po[PO_E_PC]
+    log[i, C_PCD] = d.po[PO_DAMPING]
+    log[i, C_PCB] = d.po[PO_AT_BOUND]
     for j in range(3):
-        row[C_PCF + j] = d.w_comp[j] - d.w_lead[j]
+        log[i, C_PCF + j] = d.w_comp[j] - d.w_lead[j]
     if f_mag > m.safety_force:
         return STATUS_SAFETY_FORCE
     # 6. free-floating dynamics of both satellites (Eq. 3-6)
@@ -467,25 +478,33 @@ def tick(m, d, noise, row):
     # 7. command for time (k+1) T
     st = command_from_bodies(m, d, d.bodies)
     for j in range(7):
-        row[C_QCMD + j] = d.q_cmd[j]
+        log[i, C_QCMD + j] = d.q_cmd[j]
     if st != STATUS_OK:
         return st
-    _push_command(d)
+    _push_command(m, d)
     d.ints[I_TICK] = k + 1
     return STATUS_OK
 
 
-@kernel
-def run_ticks(m, d, noise, log):
-    """Run ``len(noise)`` ticks, logging row ``i`` of ``log`` per tick.
+def run_ticks(m, d, noise: np.ndarray, log: np.ndarray) -> int:
+    """Run ``len(noise)`` ticks of a :class:`~spacehil.model.Model` / ``Data`` pair.
 
-    Stops at the first fault. Returns the number of ticks completed; the
-    fault (if any) is in ``d.ints[I_STATUS]``, and the faulting tick's row is
-    logged as far as it got.
+    Row ``i`` of ``noise`` (standard normal draws) feeds tick ``i``, whose log
+    row is ``log[i]``. Stops at the first fault. Returns the number of ticks
+    completed; the fault (if any) is in ``d.ints[I_STATUS]``, and the faulting
+    tick's row is logged as far as it got.
     """
+    return int(_run_ticks(m.arr, d.arr, noise, log))
+
+
+@kernel
+def _run_ticks(M, D, noise, log):
+    """Compiled loop of :func:`run_ticks` over the 1-element record arrays."""
+    m = M[0]
+    d = D[0]
     n = noise.shape[0]
     for i in range(n):
-        st = tick(m, d, noise[i], log[i])
+        st = tick(m, d, noise, log, i)
         if st != STATUS_OK:
             d.ints[I_STATUS] = st
             return i

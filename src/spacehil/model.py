@@ -1,15 +1,28 @@
 """Model (parameters) and Data (state) of one simulated testbed.
 
 Built once from a validated :class:`~spacehil.config.Scenario` and never
-changed during a run (MuJoCo's ``MjModel``/``MjData`` split). Both are
-namedtuples of float64/int64 arrays, tuples and scalars, so the numba-compiled
-tick takes them as plain arguments and nothing inside the tick validates,
+changed during a run (MuJoCo's ``MjModel``/``MjData`` split). Each is one
+numpy *structured record* of fixed layout (``MODEL_DTYPE``, ``DATA_DTYPE``):
+every field is a float64/int64 scalar or a fixed-size nested array, stored
+contiguously in one buffer. The numba-compiled tick receives the record and
+reads and writes its fields in place; nothing inside the tick validates,
 allocates or looks anything up by name.
 
-``Model`` holds geometry as tuples (``R_*`` row-major 9-tuples, ``p_*``
-3-tuples) and parameter arrays; ``Data`` holds every piece of state the tick
-reads and writes, preallocated: the two satellites, the robot axes, the
-command and sensor ring buffers, IK scratch, counters and energies.
+Why records and not a namedtuple of arrays: every array taken out of a
+tuple inside compiled code is reference counted (an atomic increment and
+decrement per use, per tick), which cost most of the tick's time; a
+record's nested arrays are views into its buffer with no reference count.
+The layout is the same for every scenario (ring buffers have a fixed
+maximum length, ``MAX_DELAY_TICKS`` and ``MAX_INCREMENT_TICKS``), so the
+kernels compile once for all of them.
+
+``Model`` holds geometry (``R_*`` row-major 9-vectors, ``p_*`` 3-vectors)
+and parameters; ``Data`` holds every piece of state the tick reads and
+writes: the two satellites, the robot axes, the command and sensor ring
+buffers, IK scratch, the compensation chain's state, counters and energies.
+From Python both behave like namedtuples (``m.dt``, ``d.bodies``; arrays
+are writable views into the record); ``.arr`` is the 1-element structured
+array the kernels take.
 
 Building is not real-time safe (it allocates); it is done once per run.
 """
@@ -17,14 +30,13 @@ Building is not real-time safe (it allocates); it is done once per run.
 from __future__ import annotations
 
 import math
-from collections import namedtuple
 
 import numpy as np
 
 from .compensation import get_strategy
 from .compensation.identification import ID_R, ID_STATE_SIZE, RLS, SAGE_HUSA
 from .compensation.passivity import PO_STATE_SIZE
-from .config import Scenario, deg
+from .config import MAX_DELAY_TICKS, MAX_INCREMENT_TICKS, Scenario, deg
 from .contact import two_faces
 from .dynamics import SERVICER, TARGET
 from .math3d import mat_from_array, rpy_to_mat, tf_inv
@@ -39,6 +51,10 @@ from .sensor import foh_lag_coefficients, lag_coefficient
 __all__ = [
     "Model",
     "Data",
+    "MODEL_DTYPE",
+    "DATA_DTYPE",
+    "MAX_DELAY_TICKS",
+    "MAX_INCREMENT_TICKS",
     "build_model",
     "make_data",
     "I_TICK",
@@ -55,105 +71,160 @@ __all__ = [
 
 INTEGRATOR_CODES = {"symplectic_euler": 0, "rk4": 1}
 
-Model = namedtuple(
-    "Model",
-    [
-        "dt",
-        "integrator",
-        # satellites
-        "mass",
-        "inertia",
-        "inertia_inv",
-        "R_tc_S",
-        "p_tc_S",
-        "R_sc_tool",
-        "p_sc_tool",
-        # lab and robot
-        "R_lab_S",
-        "p_lab_S",
-        "R_ee_tool",
-        "p_ee_tool",
-        "R_tool_ee",
-        "p_tool_ee",
-        "p_lab_mount",
-        "dh",
-        "q_limits",
-        "ik_weights",
-        "servo_alpha",
-        "axis_delay",
-        "qd_max",
-        "qdd_max",
-        "rail_comfort",
-        "rail_band",
-        "rail_min",
-        "rail_max",
-        # contact and sensor
-        "faces",
-        "sensor_a",
-        "sensor_c1",
-        "sensor_sigma",
-        "sensor_bias",
-        "sensor_saturation",
-        "sensor_quantum",
-        "force_on",
-        "force_off",
-        "safety_force",
-        "safety_speed",
-        # compensation chain (spacehil.compensation.chain)
-        "comp_lead",
-        "comp_ident",
-        "comp_po",
-        "po_split",
-        "po_interval",
-        "comp_gate",
-        "lead_gain",
-        "lead_beta",
-        "id_lag",
-        "id_ip",
-        "id_X0",
-        "id_P0",
-        "id_Q",
-        "id_c_max",
-        "pc_v_eps",
-        "pc_share_min",
-        "pc_F_max",
-        "pc_ratio",
-    ],
-)
-Model.__doc__ = """Parameters of one testbed run (see module docstring). Units SI."""
 
-Data = namedtuple(
-    "Data",
+F8, I8 = np.float64, np.int64
+MODEL_DTYPE = np.dtype(
     [
-        "bodies",  # (2, 13) satellites, dynamics.py layout
-        "q_act",  # (7,) robot axes actual [rad x6, m]
-        "qd_act",  # (7,) their rates
-        "q_cmd",  # (7,) last command
-        "cmd_buf",  # (d+1, 7) command ring buffer (transport delay)
-        "sensor_buf",  # (ds+1, 6) sensor transport-delay ring
-        "sensor_filt",  # (6,) sensor lag state
-        "sensor_u_prev",  # (6,) sensor lag's previous input
-        "w_mea",  # (6,) measured wrench of this tick
-        "w_valid",  # (6,) last finite measured wrench
-        "w_comp",  # (6,) compensated wrench (input to the dynamics)
-        "ik_q",  # (8, 6) IK scratch: all branches
-        "ik_ok",  # (8,) int64 validity of each branch
-        "q_sel",  # (6,) selected IK solution
-        "bodies_tmp",  # (2, 13) scratch for the pre-roll extrapolation
-        "w_lead",  # (6,) wrench after Eq. 10 (F_s, M_s)
-        "lead_prev",  # (6,) previous measured wrench (lead state)
-        "lead_lp",  # (6,) lead low-pass state
-        "id_X",  # (2,) identified [k_d, c_d]
-        "id_P",  # (2, 2) its covariance
-        "id_s",  # identifier scalar state (compensation.identification.ID_*)
-        "id_zi",  # (6, 2) replica sensor-lag states of p, v
-        "id_buf",  # (n+1, 9) ring of F_mea and lagged p, v
-        "po",  # passivity observer/controller state (compensation.passivity.PO_*)
-        "ints",  # int64 counters, I_* indices
-        "floats",  # float64 accumulators, F_* indices
+        ("dt", F8),
+        ("integrator", I8),
+        # satellites
+        ("mass", F8, (2,)),
+        ("inertia", F8, (2, 3, 3)),
+        ("inertia_inv", F8, (2, 3, 3)),
+        ("R_tc_S", F8, (9,)),
+        ("p_tc_S", F8, (3,)),
+        ("R_sc_tool", F8, (9,)),
+        ("p_sc_tool", F8, (3,)),
+        # lab and robot
+        ("R_lab_S", F8, (9,)),
+        ("p_lab_S", F8, (3,)),
+        ("R_ee_tool", F8, (9,)),
+        ("p_ee_tool", F8, (3,)),
+        ("R_tool_ee", F8, (9,)),
+        ("p_tool_ee", F8, (3,)),
+        ("p_lab_mount", F8, (3,)),
+        ("dh", F8, (6, 4)),
+        ("q_limits", F8, (6, 2)),
+        ("ik_weights", F8, (6,)),
+        ("servo_alpha", F8, (7,)),
+        ("axis_delay", I8, (7,)),
+        ("cmd_len", I8),  # ring length of the command buffer (max delay + 1)
+        ("qd_max", F8, (7,)),
+        ("qdd_max", F8, (7,)),
+        ("rail_comfort", F8),
+        ("rail_band", F8),
+        ("rail_min", F8),
+        ("rail_max", F8),
+        # contact and sensor
+        ("faces", F8, (2, 10)),
+        ("sensor_a", F8),
+        ("sensor_c1", F8),
+        ("sensor_len", I8),  # ring length of the sensor delay (delay + 1)
+        ("sensor_sigma", F8, (6,)),
+        ("sensor_bias", F8, (6,)),
+        ("sensor_saturation", F8, (6,)),
+        ("sensor_quantum", F8, (6,)),
+        ("force_on", F8),
+        ("force_off", F8),
+        ("safety_force", F8),
+        ("safety_speed", F8),
+        # compensation chain (spacehil.compensation.chain)
+        ("comp_lead", I8),
+        ("comp_ident", I8),
+        ("comp_po", I8),
+        ("po_split", I8),
+        ("po_interval", I8),
+        ("comp_gate", I8),
+        ("lead_gain", F8),
+        ("lead_beta", F8),
+        ("id_lag", F8, (2,)),
+        ("id_ip", F8, (9,)),
+        ("id_len", I8),  # ring length of the identifier (increment + 1)
+        ("id_X0", F8, (2,)),
+        ("id_P0", F8, (2,)),
+        ("id_Q", F8, (2,)),
+        ("id_c_max", F8),
+        ("pc_v_eps", F8),
+        ("pc_share_min", F8),
+        ("pc_F_max", F8),
+        ("pc_ratio", F8),
     ],
+    align=True,
 )
-Data.__doc__ = """Mutable state of one testbed run, preallocated (see module docstring)."""
+
+DATA_DTYPE = np.dtype(
+    [
+        ("bodies", F8, (2, 13)),  # satellites, dynamics.py layout
+        ("q_act", F8, (7,)),  # robot axes actual [rad x6, m]
+        ("qd_act", F8, (7,)),  # their rates
+        ("q_cmd", F8, (7,)),  # last command
+        ("cmd_buf", F8, (MAX_DELAY_TICKS + 1, 7)),  # command ring (transport delay)
+        ("sensor_buf", F8, (MAX_DELAY_TICKS + 1, 6)),  # sensor transport-delay ring
+        ("sensor_filt", F8, (6,)),  # sensor lag state
+        ("sensor_u_prev", F8, (6,)),  # sensor lag's previous input
+        ("w_mea", F8, (6,)),  # measured wrench of this tick
+        ("w_valid", F8, (6,)),  # last finite measured wrench
+        ("w_comp", F8, (6,)),  # compensated wrench (input to the dynamics)
+        ("ik_q", F8, (8, 6)),  # IK scratch: all branches
+        ("ik_ok", I8, (8,)),  # validity of each branch
+        ("q_sel", F8, (6,)),  # selected IK solution
+        ("bodies_tmp", F8, (2, 13)),  # scratch for the pre-roll extrapolation
+        ("w_lead", F8, (6,)),  # wrench after Eq. 10 (F_s, M_s)
+        ("lead_prev", F8, (6,)),  # previous measured wrench (lead state)
+        ("lead_lp", F8, (6,)),  # lead low-pass state
+        ("id_X", F8, (2,)),  # identified [k_d, c_d]
+        ("id_P", F8, (2, 2)),  # its covariance
+        ("id_s", F8, (ID_STATE_SIZE,)),  # identifier scalars (identification.ID_*)
+        ("id_zi", F8, (6, 2)),  # replica sensor-lag states of p, v
+        ("id_buf", F8, (MAX_INCREMENT_TICKS + 1, 9)),  # ring of F_mea and lagged p, v
+        ("po", F8, (PO_STATE_SIZE,)),  # observer/controller state (passivity.PO_*)
+        ("ints", I8, (8,)),  # counters, I_* indices
+        ("floats", F8, (2,)),  # accumulators, F_* indices
+    ],
+    align=True,
+)
+
+
+class _Record:
+    """A one-element structured array with namedtuple-like access.
+
+    ``rec.name`` gives the field (a writable view for array fields, a numpy
+    scalar otherwise); ``rec.arr`` is the array the compiled kernels take.
+    """
+
+    _dtype: np.dtype
+
+    def __init__(self, **values):
+        arr = np.zeros(1, dtype=self._dtype)
+        missing = set(self._dtype.names) - set(values)
+        unknown = set(values) - set(self._dtype.names)
+        if missing or unknown:
+            raise TypeError(
+                f"{type(self).__name__}: missing {sorted(missing)}, unknown {sorted(unknown)}"
+            )
+        for name, value in values.items():
+            arr[0][name] = value
+        object.__setattr__(self, "arr", arr)
+
+    def __getattr__(self, name):
+        if name in self._dtype.names:
+            return self.arr[0][name]
+        raise AttributeError(f"{type(self).__name__} has no field {name!r}")
+
+    def __setattr__(self, name, value):
+        raise AttributeError(f"{type(self).__name__} fields are set through their arrays")
+
+    def _fields(self):
+        return self._dtype.names
+
+    def copy(self):
+        """An independent copy (same values, own buffer)."""
+        new = object.__new__(type(self))
+        object.__setattr__(new, "arr", self.arr.copy())
+        return new
+
+
+class Model(_Record):
+    """Parameters of one testbed run (see module docstring). Units SI."""
+
+    _dtype = MODEL_DTYPE
+
+
+class Data(_Record):
+    """Mutable state of one testbed run, preallocated (see module docstring)."""
+
+    _dtype = DATA_DTYPE
+
 
 # indices into Data.ints
 I_TICK = 0
@@ -205,16 +276,17 @@ def _compensation_params(sc: Scenario) -> dict:
         ]
     )
     return dict(
-        comp_lead=bool(st.lead),
-        comp_ident=bool(st.identification),
-        comp_po=bool(st.passivity),
-        po_split=bool(st.elastic_split),
-        po_interval=bool(st.interval_observer),
-        comp_gate=bool(st.name != "none" and cc.zero_wrench_out_of_contact),
+        comp_lead=int(st.lead),
+        comp_ident=int(st.identification),
+        comp_po=int(st.passivity),
+        po_split=int(st.elastic_split),
+        po_interval=int(st.interval_observer),
+        comp_gate=int(st.name != "none" and cc.zero_wrench_out_of_contact),
         lead_gain=float(tau_m / dt),
         lead_beta=float(lag_coefficient(cc.lead.lowpass_time_constant_s, dt)),
         id_lag=np.array(foh_lag_coefficients(tau_m, dt)),
         id_ip=ip,
+        id_len=idc.increment_ticks + 1,
         id_X0=np.array([idc.initial_stiffness_N_per_m, idc.initial_damping_Ns_per_m]),
         id_P0=np.array([idc.initial_stiffness_std_N_per_m**2, idc.initial_damping_std_Ns_per_m**2]),
         id_Q=np.array(
@@ -255,6 +327,11 @@ def build_model(sc: Scenario) -> Model:
     )
     s = sc.sensor
     sig = np.array([s.noise_force_N] * 3 + [s.noise_moment_Nm] * 3)
+    delays = np.array(
+        [round(sc.robot.transport_delay_s / dt)] * 6 + [round(sc.rail.transport_delay_s / dt)],
+        dtype=np.int64,
+    )
+    sensor_delay = int(round(s.transport_delay_s / dt))  # <= MAX_DELAY_TICKS (config)
     return Model(
         dt=float(dt),
         integrator=int({"symplectic_euler": 0, "rk4": 1}[sc.dynamics.integrator]),
@@ -276,10 +353,8 @@ def build_model(sc: Scenario) -> Model:
         q_limits=KR_QUANTEC_R2700_JOINT_LIMITS_RAD.copy(),
         ik_weights=np.array([1.0, 1.0, 1.0, 0.5, 0.5, 0.5]),
         servo_alpha=np.array([servo] * 6 + [rail_alpha]),
-        axis_delay=np.array(
-            [round(sc.robot.transport_delay_s / dt)] * 6 + [round(sc.rail.transport_delay_s / dt)],
-            dtype=np.int64,
-        ),
+        axis_delay=delays,
+        cmd_len=int(delays.max()) + 1,
         qd_max=np.concatenate([deg(sc.robot.joint_speed_limits_degps), [sc.rail.speed_limit_mps]]),
         qdd_max=np.concatenate(
             [deg(sc.robot.joint_acceleration_limits_degps2), [sc.rail.acceleration_limit_mps2]]
@@ -291,6 +366,7 @@ def build_model(sc: Scenario) -> Model:
         faces=faces,
         sensor_a=float(foh_lag_coefficients(s.time_constant_s, dt)[0]),
         sensor_c1=float(foh_lag_coefficients(s.time_constant_s, dt)[1]),
+        sensor_len=sensor_delay + 1,
         sensor_sigma=sig,
         sensor_bias=np.array(list(s.bias_force_N) + list(s.bias_moment_Nm), dtype=np.float64),
         sensor_saturation=np.array([s.saturation_force_N] * 3 + [s.saturation_moment_Nm] * 3),
@@ -352,39 +428,36 @@ def _id_state(sc: Scenario) -> np.ndarray:
 
 
 def make_data(sc: Scenario, m: Model) -> Data:
-    """Preallocated state for a run of ``sc`` (robot placed by :func:`spacehil.loop.reset`)."""
-    d_cmd = int(round(sc.robot.transport_delay_s / sc.sample_time_s))
-    d_rail = int(round(sc.rail.transport_delay_s / sc.sample_time_s))
-    d_sen = int(round(sc.sensor.transport_delay_s / sc.sample_time_s))
+    """Preallocated state for a run of ``sc`` (the robot is placed by the pre-roll)."""
     home = deg(sc.robot.home_deg) if sc.robot.home_deg is not None else KR_QUANTEC_R2700_HOME_RAD
     q_cmd = np.zeros(7)
     q_cmd[:6] = home
-    ints = np.zeros(N_INTS, dtype=np.int64)
+    z = np.zeros
     return Data(
         bodies=initial_bodies(sc),
         q_act=q_cmd.copy(),
-        qd_act=np.zeros(7),
+        qd_act=z(7),
         q_cmd=q_cmd,
-        cmd_buf=np.zeros((max(d_cmd, d_rail) + 1, 7)),
-        sensor_buf=np.zeros((d_sen + 1, 6)),
-        sensor_filt=np.zeros(6),
-        sensor_u_prev=np.zeros(6),
-        w_mea=np.zeros(6),
-        w_valid=np.zeros(6),
-        w_comp=np.zeros(6),
-        ik_q=np.zeros((8, 6)),
-        ik_ok=np.zeros(8, dtype=np.int64),
-        q_sel=np.zeros(6),
-        bodies_tmp=np.zeros((2, 13)),
-        w_lead=np.zeros(6),
-        lead_prev=np.zeros(6),
-        lead_lp=np.zeros(6),
+        cmd_buf=z((MAX_DELAY_TICKS + 1, 7)),
+        sensor_buf=z((MAX_DELAY_TICKS + 1, 6)),
+        sensor_filt=z(6),
+        sensor_u_prev=z(6),
+        w_mea=z(6),
+        w_valid=z(6),
+        w_comp=z(6),
+        ik_q=z((8, 6)),
+        ik_ok=z(8, dtype=np.int64),
+        q_sel=z(6),
+        bodies_tmp=z((2, 13)),
+        w_lead=z(6),
+        lead_prev=z(6),
+        lead_lp=z(6),
         id_X=m.id_X0.copy(),
         id_P=np.diag(m.id_P0),
         id_s=_id_state(sc),
-        id_zi=np.zeros((6, 2)),
-        id_buf=np.zeros((sc.compensation.identification.increment_ticks + 1, 9)),
-        po=np.zeros(PO_STATE_SIZE),
-        ints=ints,
-        floats=np.zeros(N_FLOATS),
+        id_zi=z((6, 2)),
+        id_buf=z((MAX_INCREMENT_TICKS + 1, 9)),
+        po=z(PO_STATE_SIZE),
+        ints=z(N_INTS, dtype=np.int64),
+        floats=z(N_FLOATS),
     )

@@ -52,7 +52,7 @@ def foh_lag_coefficients(time_constant_s: float, dt: float) -> tuple[float, floa
 
 @kernel
 def sensor_measure(
-    w_true, buf, head, filt, u_prev, a, c1, noise, sigma, bias, saturation, quantum, out
+    w_true, buf, head, filt, u_prev, a, c1, noise, sigma, bias, saturation, quantum, out, n=-1
 ):
     """One sample of the F/T sensor (module docstring, steps 1-5).
 
@@ -74,13 +74,16 @@ def sensor_measure(
         Noise standard deviation, bias, saturation level, quantum per channel.
     out : (6,) array
         Measured wrench (written).
+    n : int, optional
+        Ring length (delay + 1); default the buffer's first dimension.
 
     Returns
     -------
     int
         The next ring-buffer head.
     """
-    n = buf.shape[0]
+    if n < 0:
+        n = buf.shape[0]
     for j in range(6):
         buf[head, j] = w_true[j]
     # oldest sample = the one written n-1 ticks ago = slot (head + 1) mod n

@@ -55,6 +55,7 @@ def compensate(m, d, p_act, v_act, p_des, v_des, in_contact, contact_started):
             m.id_X0,
             m.id_P0,
             m.id_Q,
+            m.id_len,
         )
         c = d.id_X[1]
         if c > m.id_c_max:

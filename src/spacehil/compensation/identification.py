@@ -187,7 +187,9 @@ def _reset_estimate(X, P, X0, P0):
 
 
 @kernel
-def identify_step(F_mea, p, v, in_contact, contact_started, X, P, s, zi, buf, lag, ip, X0, P0, Q):
+def identify_step(
+    F_mea, p, v, in_contact, contact_started, X, P, s, zi, buf, lag, ip, X0, P0, Q, n_buf=-1
+):
     """One tick of the identifier (Eq. 16-22, with the robustness of the module docstring).
 
     Parameters
@@ -212,13 +214,16 @@ def identify_step(F_mea, p, v, in_contact, contact_started, X, P, s, zi, buf, la
         trace_max, settle_ticks]``.
     X0, P0, Q : (2,) arrays
         Initial estimate, initial variances, process noise variances.
+    n_buf : int, optional
+        Ring length ``n + 1``; default the buffer's first dimension.
 
     Returns
     -------
     bool
         Whether the estimate was updated this tick.
     """
-    n_buf = buf.shape[0]
+    if n_buf < 0:
+        n_buf = buf.shape[0]
     n = n_buf - 1
     s[ID_UPDATED] = 0.0
     for j in range(3):
