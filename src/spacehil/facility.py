@@ -22,8 +22,8 @@ kinematics of Eq. 16-17. All functions are real-time safe.
 from __future__ import annotations
 
 from ._jit import kernel
-from .math3d import add, mat_mul, mat_T_vec, mat_vec, sub
-from .robot.kinematics import fk, point_velocity
+from .math3d import mat_mul, mat_T_vec, sub
+from .robot.kinematics import fk_point_twist
 
 __all__ = ["servo_response", "robot_tool_state", "N_AXES", "RAIL_AXIS"]
 
@@ -70,9 +70,7 @@ def robot_tool_state(dh, q, qd, p_lab_mount, R_ee_tool, p_ee_tool, R_lab_S, p_la
 
     Returns ``R_S_tool, p_S_tool, v_S, omega_S``.
     """
-    R_b_ee, p_b_ee = fk(dh, q[:6])
-    p_b_tool = add(mat_vec(R_b_ee, p_ee_tool), p_b_ee)
-    v_b, w_b = point_velocity(dh, q[:6], qd[:6], p_b_tool)
+    R_b_ee, p_b_ee, p_b_tool, v_b, w_b = fk_point_twist(dh, q, qd, p_ee_tool)
     v_lab = (v_b[0] + qd[6], v_b[1], v_b[2])
     p_lab_tool = (
         p_b_tool[0] + p_lab_mount[0] + q[6],

@@ -48,29 +48,36 @@ from .math3d import (
     cross,
     dot,
     mat_mul,
-    mat_T,
-    mat_T_vec,
     mat_to_quat,
     mat_vec,
     quat_exp,
     quat_mul,
     quat_normalize,
-    quat_to_mat,
     sub,
 )
 from .model import (
     F_E_PORT,
     F_E_PORT_ACT,
+    I_BRANCH,
     I_CMD_HEAD,
     I_IN_CONTACT,
     I_LIMITED_AXIS_TICKS,
     I_RAIL_FAULTS,
+    I_REL_VALID,
     I_SENSOR_FAULTS,
     I_SENSOR_HEAD,
     I_STATUS,
     I_TICK,
 )
-from .robot.kinematics import IK_JOINT_LIMIT, IK_OK, IK_UNREACHABLE, ik_all, select_solution
+from .robot.kinematics import (
+    IK_JOINT_LIMIT,
+    IK_UNREACHABLE,
+    branch_of,
+    ik_all,
+    ik_branch,
+    nearest_in_limits,
+    select_solution,
+)
 from .robot.rail import rail_command
 from .sensor import sensor_measure
 
@@ -89,9 +96,16 @@ __all__ = [
     "tick",
     "run_ticks",
     "command_from_bodies",
+    "command_from_pose",
     "preroll",
     "col",
 ]
+
+#: Largest joint step [rad] the IK fast path accepts from the previous
+#: command's branch in one tick (the arm moves at most ~2 mrad per tick at full
+#: speed); a larger one means a singularity or a branch change, and all
+#: branches are searched.
+IK_FAST_PATH_MAX_STEP = 0.05
 
 STATUS_OK = 0
 STATUS_UNREACHABLE = 1
@@ -212,16 +226,22 @@ def relative_kinetic_energy(bodies, mass, inertia):
 
 @kernel(inline="always")
 def command_from_bodies(m, d, bodies):
-    """Joint + rail command that renders ``bodies``' relative tool pose (step 7).
+    """Joint + rail command that renders ``bodies``' relative tool pose (step 7)."""
+    R_S_tool, p_S_tool, v_S, w_S = tool_relative_state(
+        bodies, m.R_tc_S, m.p_tc_S, m.R_sc_tool, m.p_sc_tool
+    )
+    return command_from_pose(m, d, R_S_tool, p_S_tool)
+
+
+@kernel(inline="always")
+def command_from_pose(m, d, R_S_tool, p_S_tool):
+    """Joint + rail command that renders the tool pose ``T_S_tool`` (step 7).
 
     ``T_lab_ee = T_lab_S T_S_tool T_tool_ee``; the rail rule places the
     carriage, the arm's IK takes the rest, choosing the solution nearest to
     the previous command ``d.q_cmd`` (a consistent branch over time). Writes
     ``d.q_cmd`` on success. Returns a ``STATUS_*`` code.
     """
-    R_S_tool, p_S_tool, v_S, w_S = tool_relative_state(
-        bodies, m.R_tc_S, m.p_tc_S, m.R_sc_tool, m.p_sc_tool
-    )
     R_lab_tool = mat_mul(m.R_lab_S, R_S_tool)
     p_lab_tool = add(mat_vec(m.R_lab_S, p_S_tool), m.p_lab_S)
     R_lab_ee = mat_mul(R_lab_tool, m.R_tool_ee)
@@ -240,12 +260,27 @@ def command_from_bodies(m, d, bodies):
         p_lab_ee[1] - m.p_lab_mount[1],
         p_lab_ee[2] - m.p_lab_mount[2],
     )
-    ik_all(m.dh, R_lab_ee, p_b_ee, d.q_cmd[:6], d.ik_q, d.ik_ok)
-    st = select_solution(d.ik_q, d.ik_ok, d.q_cmd[:6], m.q_limits, m.ik_weights, d.q_sel)
-    if st == IK_UNREACHABLE:
-        return STATUS_UNREACHABLE
-    if st == IK_JOINT_LIMIT:
-        return STATUS_JOINT_LIMIT
+    # fast path: the branch of the previous command, if its solution is
+    # within limits and a small step away (away from singularities it is the
+    # nearest solution); otherwise all branches and the nearest one
+    b = d.ints[I_BRANCH]
+    fast = False
+    if b >= 0 and ik_branch(m.dh, R_lab_ee, p_b_ee, d.q_cmd, b, d.q_sel) == 1:
+        fast = True
+        for j in range(6):
+            lo, hi = m.q_limits[j, 0], m.q_limits[j, 1]
+            v, inside = nearest_in_limits(d.q_sel[j], d.q_cmd[j], lo, hi)
+            d.q_sel[j] = v
+            if not inside or abs(v - d.q_cmd[j]) > IK_FAST_PATH_MAX_STEP:
+                fast = False
+    if not fast:
+        ik_all(m.dh, R_lab_ee, p_b_ee, d.q_cmd, d.ik_q, d.ik_ok)
+        st = select_solution(d.ik_q, d.ik_ok, d.q_cmd, m.q_limits, m.ik_weights, d.q_sel)
+        if st == IK_UNREACHABLE:
+            return STATUS_UNREACHABLE
+        if st == IK_JOINT_LIMIT:
+            return STATUS_JOINT_LIMIT
+        d.ints[I_BRANCH] = branch_of(m.dh, d.q_sel)
     for j in range(6):
         d.q_cmd[j] = d.q_sel[j]
     d.q_cmd[6] = s_cmd
@@ -346,6 +381,7 @@ def _preroll(M, D, n_warm):
             _push_command(m, d)
     d.ints[I_LIMITED_AXIS_TICKS] = 0
     d.ints[I_RAIL_FAULTS] = 0
+    d.ints[I_REL_VALID] = 0
     return STATUS_OK
 
 
@@ -413,10 +449,18 @@ def tick(m, d, noise, log, i):
     elif f_mag < m.force_off:
         d.ints[I_IN_CONTACT] = 0
     in_contact = d.ints[I_IN_CONTACT] == 1
-    # port state of the dynamics model at tick k (before its step): v_des
-    R_des, p_des, v_des, w_des = tool_relative_state(
-        d.bodies, m.R_tc_S, m.p_tc_S, m.R_sc_tool, m.p_sc_tool
-    )
+    # port state of the dynamics model at tick k (before its step): v_des;
+    # computed at the end of the previous tick (d.rel), else now
+    if d.ints[I_REL_VALID] == 0:
+        R_des, p_des, v_des, w_des = tool_relative_state(
+            d.bodies, m.R_tc_S, m.p_tc_S, m.R_sc_tool, m.p_sc_tool
+        )
+    else:
+        r = d.rel
+        R_des = (r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8])
+        p_des = (r[9], r[10], r[11])
+        v_des = (r[12], r[13], r[14])
+        w_des = (r[15], r[16], r[17])
     # 4. compensation slot: the strategy's blocks (Eq. 10, 16-22, 8-15)
     c_used = compensate(m, d, p_act, v_act, p_des, v_des, in_contact, started)
     # 5. port bookkeeping (Eq. 7): power = F.v_tip + M_tip.omega, with the
@@ -475,8 +519,16 @@ def tick(m, d, noise, log, i):
                 return STATUS_NONFINITE_STATE
     if math.sqrt(dot(v_des, v_des)) > m.safety_speed:
         return STATUS_SAFETY_SPEED
-    # 7. command for time (k+1) T
-    st = command_from_bodies(m, d, d.bodies)
+    # 7. command for time (k+1) T, from the new relative pose (kept for tick k+1)
+    R_n, p_n, v_n, w_n = tool_relative_state(d.bodies, m.R_tc_S, m.p_tc_S, m.R_sc_tool, m.p_sc_tool)
+    for j in range(9):
+        d.rel[j] = R_n[j]
+    for j in range(3):
+        d.rel[9 + j] = p_n[j]
+        d.rel[12 + j] = v_n[j]
+        d.rel[15 + j] = w_n[j]
+    d.ints[I_REL_VALID] = 1
+    st = command_from_pose(m, d, R_n, p_n)
     for j in range(7):
         log[i, C_QCMD + j] = d.q_cmd[j]
     if st != STATUS_OK:
@@ -509,7 +561,3 @@ def _run_ticks(M, D, noise, log):
             d.ints[I_STATUS] = st
             return i
     return n
-
-
-# Helpers re-exported for tests and notebooks.
-_unused = (np, mat_T, mat_T_vec, quat_to_mat, IK_OK)

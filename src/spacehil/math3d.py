@@ -255,18 +255,23 @@ def quat_rotate(q, v):
 def quat_exp(phi):
     """Unit quaternion of the rotation vector ``phi`` [rad] (exponential map).
 
-    ``quat_exp(phi) = (cos(|phi|/2), sin(|phi|/2) phi/|phi|)``; for small angles
-    the Taylor series is used so the result is exact to rounding at 0.
+    ``quat_exp(phi) = (cos(|phi|/2), sin(|phi|/2) phi/|phi|)``. Below
+    ``|phi| = 1e-2`` (every step of a satellite's rotation) the Taylor series
+    of ``cos(h)`` and ``sin(h)/h`` to ``h^8`` is used, which is exact to
+    rounding there (the next terms are below ``1e-24``) and avoids two libm
+    calls per step.
     """
-    a = norm(phi)
-    half = 0.5 * a
-    if a < 1e-8:
-        # sin(h)/a = 1/2 - a^2/48 + ...
-        s = 0.5 - a * a / 48.0
-        c = 1.0 - half * half * 0.5
+    a2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+    if a2 < 1e-4:
+        h2 = 0.25 * a2  # (|phi|/2)^2
+        # sin(h)/h and cos(h) as polynomials in h^2
+        sh = 1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0 * (1.0 - h2 / 72.0)))
+        c = 1.0 - h2 / 2.0 * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0 * (1.0 - h2 / 56.0)))
+        s = 0.5 * sh
     else:
-        s = math.sin(half) / a
-        c = math.cos(half)
+        a = math.sqrt(a2)
+        s = math.sin(0.5 * a) / a
+        c = math.cos(0.5 * a)
     return (c, s * phi[0], s * phi[1], s * phi[2])
 
 

@@ -65,6 +65,8 @@ __all__ = [
     "I_LIMITED_AXIS_TICKS",
     "I_STATUS",
     "I_RAIL_FAULTS",
+    "I_BRANCH",
+    "I_REL_VALID",
     "F_E_PORT",
     "F_E_PORT_ACT",
 ]
@@ -168,7 +170,8 @@ DATA_DTYPE = np.dtype(
         ("id_zi", F8, (6, 2)),  # replica sensor-lag states of p, v
         ("id_buf", F8, (MAX_INCREMENT_TICKS + 1, 9)),  # ring of F_mea and lagged p, v
         ("po", F8, (PO_STATE_SIZE,)),  # observer/controller state (passivity.PO_*)
-        ("ints", I8, (8,)),  # counters, I_* indices
+        ("rel", F8, (18,)),  # relative tool state R (9), p, v, omega (sensor frame)
+        ("ints", I8, (10,)),  # counters, I_* indices
         ("floats", F8, (2,)),  # accumulators, F_* indices
     ],
     align=True,
@@ -235,7 +238,9 @@ I_SENSOR_FAULTS = 4
 I_LIMITED_AXIS_TICKS = 5
 I_STATUS = 6
 I_RAIL_FAULTS = 7
-N_INTS = 8
+I_BRANCH = 8  # IK branch of the last command (-1: unknown)
+I_REL_VALID = 9  # 1 if Data.rel holds the current relative tool state
+N_INTS = 10
 # indices into Data.floats
 F_E_PORT = 0
 F_E_PORT_ACT = 1
@@ -458,6 +463,7 @@ def make_data(sc: Scenario, m: Model) -> Data:
         id_zi=z((6, 2)),
         id_buf=z((MAX_INCREMENT_TICKS + 1, 9)),
         po=z(PO_STATE_SIZE),
-        ints=z(N_INTS, dtype=np.int64),
+        rel=z(18),
+        ints=np.array([0] * I_BRANCH + [-1, 0], dtype=np.int64),
         floats=z(N_FLOATS),
     )

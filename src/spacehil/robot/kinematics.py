@@ -132,6 +132,9 @@ __all__ = [
     "fk",
     "fk_array",
     "point_velocity",
+    "fk_point_twist",
+    "ik_branch",
+    "nearest_in_limits",
     "ik_all",
     "select_solution",
     "branch_of",
@@ -245,20 +248,63 @@ def dh_transform(a, alpha, d, theta):
     """
     ct = math.cos(theta)
     st = math.sin(theta)
-    ca = math.cos(alpha)
-    sa = math.sin(alpha)
+    ca, sa = _twist_cs(alpha)
     R = (ct, -st * ca, st * sa, st, ct * ca, -ct * sa, 0.0, sa, ca)
     p = (a * ct, a * st, d)
     return R, p
+
+
+@kernel(inline="always")
+def _twist_cs(alpha):
+    """``(cos, sin)`` of a link twist; exact for the usual 0 and +-pi/2 (no libm call)."""
+    if alpha == 0.0:
+        return 1.0, 0.0
+    if alpha == _HALF_PI:
+        return 0.0, 1.0
+    if alpha == -_HALF_PI:
+        return 0.0, -1.0
+    return math.cos(alpha), math.sin(alpha)
 
 
 @kernel
 def _rot_dh(alpha, theta):
     ct = math.cos(theta)
     st = math.sin(theta)
+    ca, sa = _twist_cs(alpha)
+    return (ct, -st * ca, st * sa, st, ct * ca, -ct * sa, 0.0, sa, ca)
+
+
+@kernel(inline="always")
+def _chain_link(R, o, a, alpha, d, ct, st):
+    """``T_0_i = T_0_(i-1) T_(i-1)_i`` for one standard-DH link (Eq. 1-2), sparse.
+
+    ``R Rz(theta) Rx(alpha)`` by columns (``c0, c1, c2`` of ``R``): ``Rz``
+    mixes ``c0, c1``; ``Rx`` mixes the new ``c1`` with ``c2``, which for the
+    usual twists 0 and +-pi/2 is a signed swap. ``o' = o + a c0' + d c2``.
+    A third of the multiplications of a dense product. Real-time safe.
+    """
+    x0 = ct * R[0] + st * R[1]
+    y0 = ct * R[3] + st * R[4]
+    z0 = ct * R[6] + st * R[7]
+    x1 = ct * R[1] - st * R[0]
+    y1 = ct * R[4] - st * R[3]
+    z1 = ct * R[7] - st * R[6]
+    x2, y2, z2 = R[2], R[5], R[8]
+    o2 = (o[0] + a * x0 + d * x2, o[1] + a * y0 + d * y2, o[2] + a * z0 + d * z2)
+    if alpha == 0.0:
+        return (x0, x1, x2, y0, y1, y2, z0, z1, z2), o2
+    if alpha == _HALF_PI:
+        return (x0, x2, -x1, y0, y2, -y1, z0, z2, -z1), o2
+    if alpha == -_HALF_PI:
+        return (x0, -x2, x1, y0, -y2, y1, z0, -z2, z1), o2
     ca = math.cos(alpha)
     sa = math.sin(alpha)
-    return (ct, -st * ca, st * sa, st, ct * ca, -ct * sa, 0.0, sa, ca)
+    return (
+        (x0, ca * x1 + sa * x2, ca * x2 - sa * x1,
+         y0, ca * y1 + sa * y2, ca * y2 - sa * y1,
+         z0, ca * z1 + sa * z2, ca * z2 - sa * z1),
+        o2,
+    )  # fmt: skip
 
 
 @kernel
@@ -342,6 +388,52 @@ def point_velocity(dh, q, qd, p_base_point):
         o = (o[0] + pw[0], o[1] + pw[1], o[2] + pw[2])
         R = mat_mul(R, Ri)
     return v, w
+
+
+@kernel
+def fk_point_twist(dh, q, qd, p_ee_point):
+    """Flange pose and the twist of a flange-fixed point, in one pass of the chain (Eq. 2, 17).
+
+    The same as :func:`fk` followed by :func:`point_velocity`, with each link's
+    sines and cosines computed once: with ``omega = sum qd_i z_(i-1)`` and
+    ``u = sum qd_i z_(i-1) x o_(i-1)``, the point's velocity is
+    ``v = omega x p - u``, so the point need not be known before the chain is.
+
+    Parameters
+    ----------
+    dh : ndarray, shape (6, 4)
+    q, qd : arrays of at least 6 entries
+        Joint coordinates [rad] and rates [rad/s] (further entries are ignored).
+    p_ee_point : 3-sequence
+        The point in flange coordinates [m].
+
+    Returns
+    -------
+    R_base_ee, p_base_ee : flange pose in the base frame.
+    p_base_point, v_base_point, omega_base : the point's position and velocity and
+        the flange's angular velocity, base frame.
+
+    Notes
+    -----
+    Real-time safe (tuples only, no allocation).
+    """
+    R = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    o = (0.0, 0.0, 0.0)
+    w = (0.0, 0.0, 0.0)
+    u = (0.0, 0.0, 0.0)
+    for i in range(6):
+        qdi = qd[i]
+        z = (R[2], R[5], R[8])  # z_(i-1)
+        w = (w[0] + qdi * z[0], w[1] + qdi * z[1], w[2] + qdi * z[2])
+        zo = cross(z, o)
+        u = (u[0] + qdi * zo[0], u[1] + qdi * zo[1], u[2] + qdi * zo[2])
+        th = q[i] + dh[i, 3]
+        R, o = _chain_link(R, o, dh[i, 0], dh[i, 1], dh[i, 2], math.cos(th), math.sin(th))
+    pp = mat_vec(R, p_ee_point)
+    p = (o[0] + pp[0], o[1] + pp[1], o[2] + pp[2])
+    wp = cross(w, p)
+    v = (wp[0] - u[0], wp[1] - u[1], wp[2] - u[2])
+    return R, o, p, v, w
 
 
 # ------------------------------------------------------------------------ IK
@@ -476,7 +568,112 @@ def ik_all(dh, R_base_ee, p_base_ee, q_ref, out_q, out_ok):
 
 
 @kernel
-def _nearest_in_limits(x, ref, lo, hi):
+def ik_branch(dh, R_base_ee, p_base_ee, q_ref, branch, out):
+    """The closed-form IK solution of one branch (see :func:`ik_all`), or none.
+
+    The solution of row ``branch`` of :func:`ik_all` (bit 0 shoulder, bit 1
+    elbow, bit 2 wrist; the same to rounding), computed for that branch only
+    and without trigonometric calls other than the six ``atan2`` that give the
+    joint angles: the cosines and sines the chain needs follow from the
+    geometry (``cos t1 = x_w / rho``, ``cos g`` from the law of cosines,
+    angle sums by the addition theorems). Writes ``out`` (6,) and returns 1,
+    or returns 0 if the branch has no solution. Real-time safe.
+    """
+    sh = branch & 1
+    el = (branch >> 1) & 1
+    wr = (branch >> 2) & 1
+    a1 = dh[0, 0]
+    d1 = dh[0, 2]
+    a2 = dh[1, 0]
+    a3 = dh[2, 0]
+    d4 = dh[3, 2]
+    d6 = dh[5, 2]
+    R = R_base_ee
+    xw = p_base_ee[0] - d6 * R[2]
+    yw = p_base_ee[1] - d6 * R[5]
+    zw = p_base_ee[2] - d6 * R[8]
+    rho = math.sqrt(xw * xw + yw * yw)
+    if rho < SHOULDER_SINGULARITY_TOL:
+        t1 = q_ref[0] + dh[0, 3] + _PI * sh
+        c1 = math.cos(t1)
+        s1 = math.sin(t1)
+    else:
+        c1 = xw / rho
+        s1 = yw / rho
+        t1 = math.atan2(yw, xw)
+        if sh == 1:
+            t1 += _PI
+            c1 = -c1
+            s1 = -s1
+    L2 = a3 * a3 + d4 * d4
+    L = math.sqrt(L2)
+    cb = a3 / L  # cos, sin of beta = atan2(d4, a3)
+    sb = d4 / L
+    X = xw * c1 + yw * s1 - a1
+    Y = d1 - zw
+    K = (X * X + Y * Y - a2 * a2 - L2) / (2.0 * a2)
+    cg = K / L
+    if cg > 1.0 + _REACH_COS_TOL or cg < -1.0 - _REACH_COS_TOL:
+        return 0
+    if cg > 1.0:
+        cg = 1.0
+    elif cg < -1.0:
+        cg = -1.0
+    sg = math.sqrt(1.0 - cg * cg)
+    if (el == 0) != (sh == 0):
+        sg = -sg  # t3 = -g - beta
+    # t3 = +-g - beta
+    c3 = cg * cb + sg * sb
+    s3 = sg * cb - cg * sb
+    t3 = math.atan2(s3, c3)
+    u = a3 * c3 - d4 * s3
+    v = a3 * s3 + d4 * c3
+    # t2 = phi - psi, phi = atan2(Y, X), psi = atan2(v, a2 + u)
+    rp = math.sqrt(X * X + Y * Y)
+    cp, sp = (X / rp, Y / rp) if rp > 0.0 else (1.0, 0.0)
+    w2 = a2 + u
+    rq = math.sqrt(v * v + w2 * w2)
+    cq, sq = (w2 / rq, v / rq) if rq > 0.0 else (1.0, 0.0)
+    c2 = cp * cq + sp * sq
+    s2 = sp * cq - cp * sq
+    t2 = math.atan2(s2, c2)
+    # R_0_3 by the sparse link product
+    I3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    o = (0.0, 0.0, 0.0)
+    R03, o = _chain_link(I3, o, 0.0, dh[0, 1], 0.0, c1, s1)
+    R03, o = _chain_link(R03, o, 0.0, dh[1, 1], 0.0, c2, s2)
+    R03, o = _chain_link(R03, o, 0.0, dh[2, 1], 0.0, c3, s3)
+    M = mat_T_mul(R03, R)
+    s5 = math.sqrt(M[2] * M[2] + M[5] * M[5])
+    c5 = M[8]
+    if s5 < WRIST_SINGULARITY_TOL:
+        t4 = q_ref[3] + dh[3, 3]
+        c4 = math.cos(t4)
+        s4 = math.sin(t4)
+        r02 = c4 * M[2] + s4 * M[5]
+        r10 = -s4 * M[0] + c4 * M[3]
+        r11 = -s4 * M[1] + c4 * M[4]
+        t5 = math.atan2(-r02, M[8])
+        t6 = math.atan2(r10, r11)
+    else:
+        t5 = math.atan2(s5, c5)
+        t4 = math.atan2(-M[5], -M[2])
+        t6 = math.atan2(-M[7], M[6])
+        if wr == 1:
+            t4 += _PI
+            t5 = -t5
+            t6 += _PI
+    out[0] = wrap_angle(t1 - dh[0, 3])
+    out[1] = wrap_angle(t2 - dh[1, 3])
+    out[2] = wrap_angle(t3 - dh[2, 3])
+    out[3] = wrap_angle(t4 - dh[3, 3])
+    out[4] = wrap_angle(t5 - dh[4, 3])
+    out[5] = wrap_angle(t6 - dh[5, 3])
+    return 1
+
+
+@kernel
+def nearest_in_limits(x, ref, lo, hi):
     """Value congruent to ``x`` mod 2 pi nearest ``ref`` within [lo, hi]; (value, ok)."""
     # nearest to ref overall; if outside, the congruent value just inside the violated
     # limit is the nearest to ref among those within the limits (|v - ref| grows by 2 pi
@@ -540,7 +737,7 @@ def select_solution(out_q, out_ok, q_ref, q_limits, weights, out_sel):
         cost = 0.0
         ok = True
         for i in range(6):
-            v, inside = _nearest_in_limits(out_q[k, i], q_ref[i], q_limits[i, 0], q_limits[i, 1])
+            v, inside = nearest_in_limits(out_q[k, i], q_ref[i], q_limits[i, 0], q_limits[i, 1])
             if not inside:
                 ok = False
                 break
@@ -554,7 +751,7 @@ def select_solution(out_q, out_ok, q_ref, q_limits, weights, out_sel):
             return IK_JOINT_LIMIT
         return IK_UNREACHABLE
     for i in range(6):
-        v, _inside = _nearest_in_limits(out_q[best, i], q_ref[i], q_limits[i, 0], q_limits[i, 1])
+        v, _inside = nearest_in_limits(out_q[best, i], q_ref[i], q_limits[i, 0], q_limits[i, 1])
         out_sel[i] = v
     return IK_OK
 
