@@ -156,3 +156,15 @@ def test_docking_offset_gives_moments_and_rotation():
     # M = p x F about the sensor origin, contact point at y = 0.05 m
     assert Mz[i] == pytest.approx(-s["act_y_m"][i] * Fx[i], rel=1e-6)
     assert np.abs(s["des_wz_radps"]).max() > 1e-6, "an off-centre hit must spin the satellites"
+
+
+def test_logged_command_is_where_the_robot_is_one_tick_later_without_delay():
+    """The command of tick k (the pose for (k+1) T) is the robot's joint state
+    at tick k + 1 when it has no delay or lag: every log row holds its own tick."""
+    res = spacehil.run(SCENARIOS / "virtual_wall.toml", duration_s=1.0, truth=False, **ZERO_DELAY)
+    s = res.series
+    for j in range(1, 7):
+        cmd, act = s[f"q{j}_cmd_rad"], s[f"q{j}_rad"]
+        np.testing.assert_allclose(cmd[:-1], act[1:], rtol=0, atol=1e-12, err_msg=f"joint {j}")
+    np.testing.assert_allclose(s["rail_cmd_m"][:-1], s["rail_m"][1:], rtol=0, atol=1e-12)
+    assert np.ptp(s["q1_cmd_rad"]) > 0.0 or np.ptp(s["q2_cmd_rad"]) > 0.0, "the arm must move"

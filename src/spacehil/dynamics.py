@@ -80,6 +80,7 @@ __all__ = [
     "SYMPLECTIC_EULER",
     "RK4",
     "body_derivative",
+    "body_derivative_into",
     "body_row",
     "step_body",
     "wrench_about_com",
@@ -102,7 +103,7 @@ RK4 = 1
 
 
 # ------------------------------------------------------------------ one body
-@kernel(inline="always")
+@kernel
 def _mat3_vec(A, i, v):
     """``A[i] @ v`` for a (n, 3, 3) array without allocation."""
     return (
@@ -154,6 +155,26 @@ def body_derivative(x, F_N, tau_N, mass, inertia, inertia_inv, i):
 
 
 @kernel
+def body_derivative_into(x, o, F_N, tau_N, mass, inertia, inertia_inv, i, out):
+    """:func:`body_derivative` of the 13-state at ``x[o:o+13]``, written to ``out[o:o+13]``.
+
+    Flat-array form for the Runge-Kutta stages (no 13-tuples to carry).
+    """
+    q = (x[o + 6], x[o + 7], x[o + 8], x[o + 9])
+    w = (x[o + 10], x[o + 11], x[o + 12])
+    inv_m = 1.0 / mass[i]
+    tau_B = mat_T_vec(quat_to_mat(q), tau_N)
+    qd = quat_mul(q, (0.0, w[0], w[1], w[2]))
+    wd = _omega_dot(w, tau_B, inertia, inertia_inv, i)
+    for j in range(3):
+        out[o + j] = x[o + 3 + j]
+        out[o + 3 + j] = F_N[j] * inv_m
+        out[o + 10 + j] = wd[j]
+    for j in range(4):
+        out[o + 6 + j] = 0.5 * qd[j]
+
+
+@kernel
 def body_row(bodies, i):
     """Body ``i``'s 13-state as a tuple (no allocation)."""
     b = bodies[i]
@@ -163,13 +184,25 @@ def body_row(bodies, i):
 
 
 @kernel
-def _axpy13(x, a, k):
-    return (
-        x[0] + a * k[0], x[1] + a * k[1], x[2] + a * k[2], x[3] + a * k[3],
-        x[4] + a * k[4], x[5] + a * k[5], x[6] + a * k[6], x[7] + a * k[7],
-        x[8] + a * k[8], x[9] + a * k[9], x[10] + a * k[10], x[11] + a * k[11],
-        x[12] + a * k[12],
-    )  # fmt: skip
+def _rk4_body(bodies, i, F_N, tau_N, mass, inertia, inertia_inv, dt, work):
+    """Classical RK4 of one body under a constant wrench; ``work`` (6, 13) scratch."""
+    x0, xs, k1, k2, k3, k4 = work[0], work[1], work[2], work[3], work[4], work[5]
+    for j in range(13):
+        x0[j] = bodies[i, j]
+    body_derivative_into(x0, 0, F_N, tau_N, mass, inertia, inertia_inv, i, k1)
+    for j in range(13):
+        xs[j] = x0[j] + 0.5 * dt * k1[j]
+    body_derivative_into(xs, 0, F_N, tau_N, mass, inertia, inertia_inv, i, k2)
+    for j in range(13):
+        xs[j] = x0[j] + 0.5 * dt * k2[j]
+    body_derivative_into(xs, 0, F_N, tau_N, mass, inertia, inertia_inv, i, k3)
+    for j in range(13):
+        xs[j] = x0[j] + dt * k3[j]
+    body_derivative_into(xs, 0, F_N, tau_N, mass, inertia, inertia_inv, i, k4)
+    for j in range(13):
+        bodies[i, j] = x0[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    q = quat_normalize((bodies[i, 6], bodies[i, 7], bodies[i, 8], bodies[i, 9]))
+    bodies[i, 6], bodies[i, 7], bodies[i, 8], bodies[i, 9] = q[0], q[1], q[2], q[3]
 
 
 @kernel
@@ -200,15 +233,9 @@ def step_body(bodies, i, F_N, tau_N, mass, inertia, inertia_inv, dt, integrator)
         h = mat_T_vec(quat_to_mat(dq), h)
         w = _mat3_vec(inertia_inv, i, h)
     else:
-        x = body_row(bodies, i)
-        k1 = body_derivative(x, F_N, tau_N, mass, inertia, inertia_inv, i)
-        k2 = body_derivative(_axpy13(x, 0.5 * dt, k1), F_N, tau_N, mass, inertia, inertia_inv, i)
-        k3 = body_derivative(_axpy13(x, 0.5 * dt, k2), F_N, tau_N, mass, inertia, inertia_inv, i)
-        k4 = body_derivative(_axpy13(x, dt, k3), F_N, tau_N, mass, inertia, inertia_inv, i)
-        for j in range(13):
-            b[j] = x[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        q = quat_normalize((b[6], b[7], b[8], b[9]))
-        w = (b[10], b[11], b[12])
+        work = np.empty((6, 13))
+        _rk4_body(bodies, i, F_N, tau_N, mass, inertia, inertia_inv, dt, work)
+        return
     b[6], b[7], b[8], b[9] = q[0], q[1], q[2], q[3]
     b[10], b[11], b[12] = w[0], w[1], w[2]
 
@@ -287,23 +314,24 @@ def tool_relative_state(bodies, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool):
 
 
 @kernel
-def _pair_derivative(xt, xs, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv):
-    """Derivatives of both bodies with the wrench applied at the *current*
-    sensor origin of the stage state (so that dL/dt = 0 at every stage)."""
-    R_N_tc = quat_to_mat((xt[6], xt[7], xt[8], xt[9]))
+def _pair_derivative_into(x, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, out):
+    """Derivatives of both bodies (flat 26-state ``x``) with the wrench applied at
+    the *current* sensor origin of the stage state (so that dL/dt = 0 at every stage)."""
+    R_N_tc = quat_to_mat((x[6], x[7], x[8], x[9]))
     R_N_S = mat_mul(R_N_tc, R_tc_S)
-    p_N_S = add(mat_vec(R_N_tc, p_tc_S), (xt[0], xt[1], xt[2]))
-    F_t, tau_t = wrench_about_com(F_S, M_S, R_N_S, p_N_S, (xt[0], xt[1], xt[2]))
+    p_N_S = add(mat_vec(R_N_tc, p_tc_S), (x[0], x[1], x[2]))
+    F_t, tau_t = wrench_about_com(F_S, M_S, R_N_S, p_N_S, (x[0], x[1], x[2]))
     F_s, tau_s = wrench_about_com(
-        scale(-1.0, F_S), scale(-1.0, M_S), R_N_S, p_N_S, (xs[0], xs[1], xs[2])
+        scale(-1.0, F_S), scale(-1.0, M_S), R_N_S, p_N_S, (x[13], x[14], x[15])
     )
-    kt = body_derivative(xt, F_t, tau_t, mass, inertia, inertia_inv, TARGET)
-    ks = body_derivative(xs, F_s, tau_s, mass, inertia, inertia_inv, SERVICER)
-    return kt, ks
+    body_derivative_into(x, 0, F_t, tau_t, mass, inertia, inertia_inv, TARGET, out)
+    body_derivative_into(x, 13, F_s, tau_s, mass, inertia, inertia_inv, SERVICER, out)
 
 
 @kernel
-def step_two_bodies(bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, dt, integrator):
+def step_two_bodies(
+    bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, dt, integrator, work=None
+):
     """One integration step of both satellites under the contact wrench (Eq. 3-6).
 
     ``(F_S, M_S)`` acts on the target (about the sensor origin, sensor axes)
@@ -312,7 +340,8 @@ def step_two_bodies(bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv
     same point. Symplectic Euler takes the sensor pose at the start of the
     step; RK4 re-evaluates it at every stage, so both bodies always receive the
     wrench at the same point and the system's momentum has zero rate at every
-    stage. In place, real-time safe.
+    stage. ``work``: (6, 26) scratch for RK4 (the tick passes a preallocated
+    one; without it RK4 allocates). In place; real-time safe with ``work``.
     """
     if integrator == SYMPLECTIC_EULER:
         R_N_S, p_N_S = sensor_pose(bodies, R_tc_S, p_tc_S)
@@ -325,24 +354,39 @@ def step_two_bodies(bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv
         step_body(bodies, TARGET, F_t, tau_t, mass, inertia, inertia_inv, dt, integrator)
         step_body(bodies, SERVICER, F_s, tau_s, mass, inertia, inertia_inv, dt, integrator)
         return
-    xt = body_row(bodies, TARGET)
-    xs = body_row(bodies, SERVICER)
-    h = 0.5 * dt
+    if work is None:
+        _rk4_pair(
+            bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, dt, np.empty((6, 26))
+        )
+    else:
+        _rk4_pair(bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, dt, work)
+
+
+@kernel
+def _rk4_pair(bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, dt, w):
+    """Classical RK4 of both satellites (see :func:`step_two_bodies`); ``w`` (6, 26) scratch."""
+    x0, xs, k1, k2, k3, k4 = w[0], w[1], w[2], w[3], w[4], w[5]
+    for i in range(2):
+        for j in range(13):
+            x0[13 * i + j] = bodies[i, j]
     a = (F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv)
-    k1t, k1s = _pair_derivative(xt, xs, *a)
-    k2t, k2s = _pair_derivative(_axpy13(xt, h, k1t), _axpy13(xs, h, k1s), *a)
-    k3t, k3s = _pair_derivative(_axpy13(xt, h, k2t), _axpy13(xs, h, k2s), *a)
-    k4t, k4s = _pair_derivative(_axpy13(xt, dt, k3t), _axpy13(xs, dt, k3s), *a)
+    _pair_derivative_into(x0, *a, k1)
+    for j in range(26):
+        xs[j] = x0[j] + 0.5 * dt * k1[j]
+    _pair_derivative_into(xs, *a, k2)
+    for j in range(26):
+        xs[j] = x0[j] + 0.5 * dt * k2[j]
+    _pair_derivative_into(xs, *a, k3)
+    for j in range(26):
+        xs[j] = x0[j] + dt * k3[j]
+    _pair_derivative_into(xs, *a, k4)
     c = dt / 6.0
     for i in range(2):
-        b = bodies[i]
         for j in range(13):
-            if i == TARGET:
-                b[j] = xt[j] + c * (k1t[j] + 2.0 * k2t[j] + 2.0 * k3t[j] + k4t[j])
-            else:
-                b[j] = xs[j] + c * (k1s[j] + 2.0 * k2s[j] + 2.0 * k3s[j] + k4s[j])
-        q = quat_normalize((b[6], b[7], b[8], b[9]))
-        b[6], b[7], b[8], b[9] = q[0], q[1], q[2], q[3]
+            n = 13 * i + j
+            bodies[i, j] = x0[n] + c * (k1[n] + 2.0 * k2[n] + 2.0 * k3[n] + k4[n])
+        q = quat_normalize((bodies[i, 6], bodies[i, 7], bodies[i, 8], bodies[i, 9]))
+        bodies[i, 6], bodies[i, 7], bodies[i, 8], bodies[i, 9] = q[0], q[1], q[2], q[3]
 
 
 # ------------------------------------------------------ conserved quantities

@@ -94,6 +94,9 @@ __all__ = [
     "SAFETY_STOPS",
     "STATUS_MESSAGES",
     "tick",
+    "facility_step",
+    "controller_step",
+    "controller_tick",
     "run_ticks",
     "command_from_bodies",
     "command_from_pose",
@@ -224,7 +227,7 @@ def relative_kinetic_energy(bodies, mass, inertia):
     return kinetic_energy(bodies, mass, inertia) - 0.5 * M * (vx * vx + vy * vy + vz * vz)
 
 
-@kernel(inline="always")
+@kernel
 def command_from_bodies(m, d, bodies):
     """Joint + rail command that renders ``bodies``' relative tool pose (step 7)."""
     R_S_tool, p_S_tool, v_S, w_S = tool_relative_state(
@@ -233,7 +236,7 @@ def command_from_bodies(m, d, bodies):
     return command_from_pose(m, d, R_S_tool, p_S_tool)
 
 
-@kernel(inline="always")
+@kernel
 def command_from_pose(m, d, R_S_tool, p_S_tool):
     """Joint + rail command that renders the tool pose ``T_S_tool`` (step 7).
 
@@ -287,7 +290,7 @@ def command_from_pose(m, d, R_S_tool, p_S_tool):
     return STATUS_OK
 
 
-@kernel(inline="always")
+@kernel
 def _push_command(m, d):
     n = m.cmd_len
     h = (d.ints[I_CMD_HEAD] + 1) % n
@@ -296,7 +299,7 @@ def _push_command(m, d):
     d.ints[I_CMD_HEAD] = h
 
 
-@kernel(inline="always")
+@kernel
 def _robot_follow(m, d):
     """Facility step 1a: every axis follows its own delayed command."""
     n = m.cmd_len
@@ -385,28 +388,18 @@ def _preroll(M, D, n_warm):
     return STATUS_OK
 
 
-@kernel(inline="always")
-def tick(m, d, noise, log, i):
-    """One HIL tick (module docstring, steps 1-7). Real-time safe.
+@kernel
+def facility_step(m, d, noise, log, i):
+    """Step 1, the simulated facility: robot response, contact, F/T sensor.
 
-    Parameters
-    ----------
-    m, d : records
-        The model's and data's records (``Model.arr[0]``, ``Data.arr[0]``).
-    noise : (n, 6) array
-        Standard normal draws for the sensor; row ``i`` is this tick's.
-    log : (n, N_COLUMNS) array
-        The log; row ``i`` is this tick's (written).
-    i : int
-
-    Returns
-    -------
-    int
-        ``STATUS_OK`` or the fault that stopped the tick before its command.
+    The robot's axes follow the delayed command; forward kinematics gives
+    the actual tool pose and twist (Eq. 1-2, 16-17); the contact law gives the
+    true wrench (Eq. 23-24); the sensor model writes the measured wrench to
+    ``d.w_mea``. Only in simulation: on a testbed the same values come from
+    the robot's encoders and the F/T sensor. Logs the facility's columns of
+    row ``i`` and returns the actual tool state ``R, p, v, omega`` (sensor
+    frame). Real-time safe.
     """
-    k = d.ints[I_TICK]
-    dt = m.dt
-    # 1. facility: robot response, tool state, contact, sensor
     _robot_follow(m, d)
     R_act, p_act, v_act, w_act = robot_tool_state(
         m.dh, d.q_act, d.qd_act, m.p_lab_mount, m.R_ee_tool, m.p_ee_tool, m.R_lab_S, m.p_lab_S
@@ -429,6 +422,30 @@ def tick(m, d, noise, log, i):
         d.w_mea,
         m.sensor_len,
     )
+    # energy that really flowed into the contact (robot's side)
+    M_t_tip = sub(M_true, cross(p_act, F_true))
+    d.floats[F_E_PORT_ACT] += (dot(F_true, v_act) + dot(M_t_tip, w_act)) * m.dt
+    for j in range(6):
+        log[i, C_TRUE + j] = w_true[j]
+    log[i, C_PEN] = pen
+    log[i, C_E_ACT] = d.floats[F_E_PORT_ACT]
+    for j in range(7):
+        log[i, C_Q + j] = d.q_act[j]
+    return R_act, p_act, v_act, w_act
+
+
+@kernel
+def controller_step(m, d, R_act, p_act, v_act, w_act, log, i):
+    """Steps 2-7, what the real-time controller computes every sample.
+
+    Inputs: the measured wrench ``d.w_mea`` and the measured tool state
+    ``R_act, p_act, v_act, w_act`` (sensor frame, from the robot's joints).
+    Output: the next joint + rail command in ``d.q_cmd`` (not yet sent).
+    Logs the controller's columns of row ``i``. Returns ``STATUS_OK`` or the
+    fault that stopped it before the command. Real-time safe.
+    """
+    k = d.ints[I_TICK]
+    dt = m.dt
     # 2. measurement check: hold the last finite wrench, count the fault
     finite = True
     for j in range(6):
@@ -468,25 +485,17 @@ def tick(m, d, noise, log, i):
     F_c = (d.w_comp[0], d.w_comp[1], d.w_comp[2])
     M_c_tip = sub((d.w_comp[3], d.w_comp[4], d.w_comp[5]), cross(p_des, F_c))
     d.floats[F_E_PORT] += (dot(F_c, v_des) + dot(M_c_tip, w_des)) * dt
-    M_t_tip = sub(M_true, cross(p_act, F_true))
-    d.floats[F_E_PORT_ACT] += (dot(F_true, v_act) + dot(M_t_tip, w_act)) * dt
     # log (state at tick k, before the dynamics step)
     log[i, C_T] = k * dt
     _write_pose_twist(log, i, C_DES, R_des, p_des, v_des, w_des)
     _write_pose_twist(log, i, C_ACT, R_act, p_act, v_act, w_act)
     for j in range(6):
-        log[i, C_TRUE + j] = w_true[j]
         log[i, C_MEA + j] = d.w_mea[j]
         log[i, C_COMP + j] = d.w_comp[j]
-    log[i, C_PEN] = pen
+        log[i, C_LEAD + j] = d.w_lead[j]
     log[i, C_CONTACT] = d.ints[I_IN_CONTACT]
     log[i, C_E] = d.floats[F_E_PORT]
-    log[i, C_E_ACT] = d.floats[F_E_PORT_ACT]
     log[i, C_KE] = relative_kinetic_energy(d.bodies, m.mass, m.inertia)
-    for j in range(7):
-        log[i, C_Q + j] = d.q_act[j]
-    for j in range(6):
-        log[i, C_LEAD + j] = d.w_lead[j]
     log[i, C_KHAT] = d.id_X[0]
     log[i, C_CHAT] = d.id_X[1]
     log[i, C_CUSED] = c_used
@@ -512,10 +521,11 @@ def tick(m, d, noise, log, i):
         m.inertia_inv,
         dt,
         m.integrator,
+        d.rk_work,
     )
-    for i in range(2):
+    for b in range(2):
         for c in range(13):
-            if not math.isfinite(d.bodies[i, c]):
+            if not math.isfinite(d.bodies[b, c]):
                 return STATUS_NONFINITE_STATE
     if math.sqrt(dot(v_des, v_des)) > m.safety_speed:
         return STATUS_SAFETY_SPEED
@@ -531,11 +541,59 @@ def tick(m, d, noise, log, i):
     st = command_from_pose(m, d, R_n, p_n)
     for j in range(7):
         log[i, C_QCMD + j] = d.q_cmd[j]
+    return st
+
+
+@kernel
+def tick(m, d, noise, log, i):
+    """One simulated HIL tick: facility (step 1), controller (steps 2-7), command sent.
+
+    Parameters
+    ----------
+    m, d : records
+        The model's and data's records (``Model.arr[0]``, ``Data.arr[0]``).
+    noise : (n, 6) array
+        Standard normal draws for the sensor; row ``i`` is this tick's.
+    log : (n, N_COLUMNS) array
+        The log; row ``i`` is this tick's (written).
+    i : int
+
+    Returns
+    -------
+    int
+        ``STATUS_OK`` or the fault that stopped the tick before its command.
+        Real-time safe.
+    """
+    R_act, p_act, v_act, w_act = facility_step(m, d, noise, log, i)
+    st = controller_step(m, d, R_act, p_act, v_act, w_act, log, i)
     if st != STATUS_OK:
         return st
-    _push_command(m, d)
-    d.ints[I_TICK] = k + 1
+    _push_command(m, d)  # the robot receives it (the facility's transport delay)
+    d.ints[I_TICK] += 1
     return STATUS_OK
+
+
+@kernel
+def controller_tick(M, D, q_meas, qd_meas, w_meas, log, i):
+    """The real-time controller's sample: measurements in, command out.
+
+    ``q_meas``, ``qd_meas`` (7,): robot joints [rad] and rail [m] and their
+    rates, as read from the robot; ``w_meas`` (6,): the F/T sensor's wrench.
+    Forward kinematics of the measured joints gives the contact point
+    (Eq. 16-17); then :func:`controller_step`. The command is left in
+    ``D[0].q_cmd`` for the caller to write to the robot. Real-time safe.
+    """
+    m = M[0]
+    d = D[0]
+    R_act, p_act, v_act, w_act = robot_tool_state(
+        m.dh, q_meas, qd_meas, m.p_lab_mount, m.R_ee_tool, m.p_ee_tool, m.R_lab_S, m.p_lab_S
+    )
+    for j in range(6):
+        d.w_mea[j] = w_meas[j]
+    st = controller_step(m, d, R_act, p_act, v_act, w_act, log, i)
+    if st == STATUS_OK:
+        d.ints[I_TICK] += 1
+    return st
 
 
 def run_ticks(m, d, noise: np.ndarray, log: np.ndarray) -> int:

@@ -65,31 +65,31 @@ IDENTITY_R = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 
 # --------------------------------------------------------------------- vectors
-@kernel(inline="always")
+@kernel
 def add(a, b):
     """``a + b`` for 3-vectors."""
     return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
 
 
-@kernel(inline="always")
+@kernel
 def sub(a, b):
     """``a - b`` for 3-vectors."""
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
-@kernel(inline="always")
+@kernel
 def scale(s, a):
     """``s * a`` for a scalar ``s`` and a 3-vector ``a``."""
     return (s * a[0], s * a[1], s * a[2])
 
 
-@kernel(inline="always")
+@kernel
 def dot(a, b):
     """Inner product of two 3-vectors."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@kernel(inline="always")
+@kernel
 def cross(a, b):
     """Cross product ``a x b`` of two 3-vectors."""
     return (
@@ -99,14 +99,14 @@ def cross(a, b):
     )
 
 
-@kernel(inline="always")
+@kernel
 def norm(a):
     """Euclidean norm of a 3-vector."""
     return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
 
 
 # -------------------------------------------------------------------- matrices
-@kernel(inline="always")
+@kernel
 def mat_vec(R, v):
     """``R @ v`` for a row-major 9-tuple ``R``."""
     return (
@@ -116,7 +116,7 @@ def mat_vec(R, v):
     )
 
 
-@kernel(inline="always")
+@kernel
 def mat_T_vec(R, v):
     """``R.T @ v`` for a row-major 9-tuple ``R``."""
     return (
@@ -126,7 +126,7 @@ def mat_T_vec(R, v):
     )
 
 
-@kernel(inline="always")
+@kernel
 def mat_mul(A, B):
     """``A @ B`` for row-major 9-tuples."""
     return (
@@ -142,20 +142,20 @@ def mat_mul(A, B):
     )
 
 
-@kernel(inline="always")
+@kernel
 def mat_T(A):
     """Transpose of a row-major 9-tuple."""
     return (A[0], A[3], A[6], A[1], A[4], A[7], A[2], A[5], A[8])
 
 
-@kernel(inline="always")
+@kernel
 def mat_T_mul(A, B):
     """``A.T @ B`` for row-major 9-tuples."""
     return mat_mul(mat_T(A), B)
 
 
 # ----------------------------------------------------------------- quaternions
-@kernel(inline="always")
+@kernel
 def quat_mul(p, q):
     """Hamilton product ``p ⊗ q`` of scalar-first quaternions."""
     pw, px, py, pz = p
@@ -168,13 +168,13 @@ def quat_mul(p, q):
     )
 
 
-@kernel(inline="always")
+@kernel
 def quat_conj(q):
     """Conjugate (inverse of a unit quaternion), scalar-first."""
     return (q[0], -q[1], -q[2], -q[3])
 
 
-@kernel(inline="always")
+@kernel
 def quat_normalize(q):
     """Unit quaternion in the direction of ``q`` (scalar-first).
 
@@ -188,7 +188,7 @@ def quat_normalize(q):
     return (q[0] * inv, q[1] * inv, q[2] * inv, q[3] * inv)
 
 
-@kernel(inline="always")
+@kernel
 def quat_to_mat(q):
     """Rotation matrix (row-major 9-tuple) of a unit quaternion ``(w, x, y, z)``."""
     w, x, y, z = q
@@ -245,7 +245,7 @@ def mat_to_quat(R):
     return quat_normalize((w, x, y, z))
 
 
-@kernel(inline="always")
+@kernel
 def quat_rotate(q, v):
     """Rotate the 3-vector ``v`` by the unit quaternion ``q`` (``R(q) @ v``)."""
     return mat_vec(quat_to_mat(q), v)
@@ -287,13 +287,13 @@ def quat_integrate(q, omega_B, dt):
 
 
 # ------------------------------------------------------------------ transforms
-@kernel(inline="always")
+@kernel
 def tf_mul(R_ab, p_ab, R_bc, p_bc):
     """Compose ``T_a_c = T_a_b T_b_c``; returns ``(R_a_c, p_a_c)``."""
     return mat_mul(R_ab, R_bc), add(mat_vec(R_ab, p_bc), p_ab)
 
 
-@kernel(inline="always")
+@kernel
 def tf_inv(R_ab, p_ab):
     """Inverse ``T_b_a`` of ``T_a_b``; returns ``(R_b_a, p_b_a)``."""
     R_ba = mat_T(R_ab)
@@ -301,13 +301,13 @@ def tf_inv(R_ab, p_ab):
     return R_ba, (-p[0], -p[1], -p[2])
 
 
-@kernel(inline="always")
+@kernel
 def tf_apply(R_ab, p_ab, x_b):
     """Point ``x`` given in ``b`` expressed in ``a``: ``R_a_b x_b + p_a_b``."""
     return add(mat_vec(R_ab, x_b), p_ab)
 
 
-@kernel(inline="always")
+@kernel
 def shift_wrench(F, M, r):
     """Moment of a wrench about a new point (Eq. 6's lever-arm term).
 

@@ -25,41 +25,20 @@ from scipy.optimize import minimize_scalar
 
 from ._jit import kernel
 from .contact import contact_wrench
-from .dynamics import (
-    SERVICER,
-    TARGET,
-    body_derivative,
-    body_row,
-    sensor_pose,
-    tool_relative_state,
-    wrench_about_com,
-)
-from .math3d import dot, scale, sub
+from .dynamics import _pair_derivative_into, tool_relative_state
+from .math3d import dot, sub
 
 __all__ = ["TruthResult", "simulate_truth", "truth_derivative", "Collision"]
 
 
 @kernel
 def truth_derivative(y, mass, inertia, inertia_inv, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool, faces):
-    """``dy/dt`` of both satellites (26 states) under the contact wrench."""
+    """``dy/dt`` of both satellites (26 states) under the contact wrench of state ``y``."""
     bodies = y.reshape(2, 13)
     R_S_tool, p_S, v_S, w_S = tool_relative_state(bodies, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool)
     F_S, M_S, pen = contact_wrench(faces, p_S, v_S)
-    R_N_S, p_N_S = sensor_pose(bodies, R_tc_S, p_tc_S)
-    bt = bodies[TARGET]
-    bs = bodies[SERVICER]
-    F_t, tau_t = wrench_about_com(F_S, M_S, R_N_S, p_N_S, (bt[0], bt[1], bt[2]))
-    F_s, tau_s = wrench_about_com(
-        scale(-1.0, F_S), scale(-1.0, M_S), R_N_S, p_N_S, (bs[0], bs[1], bs[2])
-    )
     out = np.empty(26)
-    xt = body_row(bodies, TARGET)
-    xs = body_row(bodies, SERVICER)
-    dt_ = body_derivative(xt, F_t, tau_t, mass, inertia, inertia_inv, TARGET)
-    ds_ = body_derivative(xs, F_s, tau_s, mass, inertia, inertia_inv, SERVICER)
-    for j in range(13):
-        out[j] = dt_[j]
-        out[13 + j] = ds_[j]
+    _pair_derivative_into(y, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, out)
     return out
 
 

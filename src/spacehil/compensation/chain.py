@@ -21,7 +21,7 @@ from .passivity import passivity_step
 __all__ = ["compensate"]
 
 
-@kernel(inline="always")
+@kernel
 def compensate(m, d, p_act, v_act, p_des, v_des, in_contact, contact_started):
     """Run the strategy's blocks on this tick's measured wrench ``d.w_valid``.
 

@@ -254,7 +254,7 @@ def dh_transform(a, alpha, d, theta):
     return R, p
 
 
-@kernel(inline="always")
+@kernel
 def _twist_cs(alpha):
     """``(cos, sin)`` of a link twist; exact for the usual 0 and +-pi/2 (no libm call)."""
     if alpha == 0.0:
@@ -274,7 +274,7 @@ def _rot_dh(alpha, theta):
     return (ct, -st * ca, st * sa, st, ct * ca, -ct * sa, 0.0, sa, ca)
 
 
-@kernel(inline="always")
+@kernel
 def _chain_link(R, o, a, alpha, d, ct, st):
     """``T_0_i = T_0_(i-1) T_(i-1)_i`` for one standard-DH link (Eq. 1-2), sparse.
 
