@@ -168,3 +168,35 @@ def test_logged_command_is_where_the_robot_is_one_tick_later_without_delay():
         np.testing.assert_allclose(cmd[:-1], act[1:], rtol=0, atol=1e-12, err_msg=f"joint {j}")
     np.testing.assert_allclose(s["rail_cmd_m"][:-1], s["rail_m"][1:], rtol=0, atol=1e-12)
     assert np.ptp(s["q1_cmd_rad"]) > 0.0 or np.ptp(s["q2_cmd_rad"]) > 0.0, "the arm must move"
+
+
+def _strip(summary):
+    s = dict(summary)
+    s.pop("loop_wall_s")
+    s.pop("timeseries", None)
+    return s
+
+
+def test_streamed_runs_give_the_same_summary_and_series(tmp_path, monkeypatch):
+    """Streaming (no series kept, or written to Parquet chunk by chunk) changes
+    nothing: same summary, same time series, whatever the chunk size."""
+    import pyarrow.parquet as pq
+
+    import spacehil.runner as runner
+
+    kw = dict(duration_s=8.0, truth=False)
+    mem = spacehil.run(SCENARIOS / "virtual_wall.toml", "paper", **kw)
+    monkeypatch.setattr(runner, "CHUNK_TICKS", 777)  # chunk edges inside collisions
+    none = spacehil.run(SCENARIOS / "virtual_wall.toml", "paper", log="none", **kw)
+    path = tmp_path / "ts.parquet"
+    pqr = spacehil.run(SCENARIOS / "virtual_wall.toml", "paper", log=path, **kw)
+    assert len(mem.summary["collisions"]) >= 3
+    assert _strip(none.summary) == _strip(mem.summary)
+    assert _strip(pqr.summary) == _strip(mem.summary)
+    assert none.series == {} and pqr.series == {}
+    table = pq.read_table(path)
+    np.testing.assert_array_equal(table.column("des_vx_mps").to_numpy(), mem.series["des_vx_mps"])
+    np.testing.assert_array_equal(
+        table.column("k_hat_N_per_m").to_numpy(), mem.series["k_hat_N_per_m"]
+    )
+    assert table.schema.metadata[b"spacehil.units"]

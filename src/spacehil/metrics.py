@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "CollisionTracker",
     "find_collisions",
     "collision_table",
     "truth_collision_table",
@@ -57,6 +58,106 @@ def contact_intervals(in_contact: np.ndarray) -> list[tuple[int, int]]:
     return out
 
 
+class CollisionTracker:
+    """Collisions of a run, fed chunk by chunk (the definitions of the module docstring).
+
+    Used for whole runs (one chunk) and for streamed runs whose time series is
+    never held in memory, with identical results: only transitions of the
+    gate are visited, so the cost per tick is a few vectorised operations.
+
+    Call :meth:`update` with consecutive chunks, then :meth:`records`.
+    """
+
+    def __init__(self, force_off_N: float, v0_mps: float):
+        self.force_off_N = float(force_off_N)
+        self.v0_mps = float(v0_mps)
+        self._records: list[dict] = []
+        self._n = 0  # ticks seen
+        self._in = False  # gate at the last tick seen
+        self._free_speed: float | None = None  # speed at the last tick with ||F|| < off
+        self._open: dict | None = None  # the collision still in contact
+        self.n_updates = 0  # identifier updates seen
+        self.n_negative = 0  # ... of them with a negative raw damping estimate
+
+    def update(
+        self, t_s, in_contact, fmag, speed, ftrue=None, k_hat=None, c_hat=None, updated=None
+    ):
+        """Feed one chunk: times, gate flags, ``||F_mea||``, ``||v_des||`` (and optionally
+        ``||F_true||``, ``k_hat``, ``c_hat``, identifier-update flags), all (n,)."""
+        n = len(t_s)
+        if n == 0:
+            return
+        c = np.asarray(in_contact) > 0.5
+        fmag = np.asarray(fmag)
+        speed = np.asarray(speed)
+        prev = np.concatenate([[self._in], c[:-1]])
+        starts = np.flatnonzero(c & ~prev)
+        ends = np.flatnonzero(~c & prev)
+        free = fmag < self.force_off_N
+        idx = np.where(free, np.arange(n), -1)
+        last_free = np.maximum.accumulate(idx)
+        if updated is not None:
+            upd = np.asarray(updated) > 0.5
+            self.n_updates += int(upd.sum())
+            if c_hat is not None:
+                self.n_negative += int((upd & (np.asarray(c_hat) < 0.0)).sum())
+        events = sorted([(int(i), 1) for i in starts] + [(int(i), 0) for i in ends])
+        seg_start = 0
+        for i, is_start in events:
+            if is_start:
+                j = last_free[i - 1] if i > 0 else -1
+                if j >= 0:
+                    v_in = float(speed[j])
+                elif self._free_speed is not None:
+                    v_in = self._free_speed
+                else:  # no free-flight tick yet: the first tick of the run
+                    v_in = float(speed[0]) if self._n == 0 else float("nan")
+                self._open = {
+                    "i_start": self._n + i,
+                    "t_start_s": float(t_s[i]),
+                    "speed_in_mps": v_in,
+                    "peak_force_N": -np.inf,
+                    "peak_true_force_N": -np.inf,
+                }
+                seg_start = i
+            elif self._open is not None:
+                self._peaks(fmag, ftrue, seg_start, i)
+                rec = self._open
+                rec["i_end"] = self._n + i
+                rec["t_end_s"] = float(t_s[i])
+                rec["speed_out_mps"] = float(speed[i])
+                if k_hat is not None:
+                    rec["k_hat_N_per_m"] = float(k_hat[i])
+                if c_hat is not None:
+                    rec["c_hat_Ns_per_m"] = float(c_hat[i])
+                if ftrue is None:
+                    del rec["peak_true_force_N"]
+                self._records.append(rec)
+                self._open = None
+        if self._open is not None:  # still in contact at the chunk's end
+            self._peaks(fmag, ftrue, seg_start, n)
+        if last_free[-1] >= 0:
+            self._free_speed = float(speed[last_free[-1]])
+        self._in = bool(c[-1])
+        self._n += n
+
+    def _peaks(self, fmag, ftrue, a, b):
+        if b > a:
+            o = self._open
+            o["peak_force_N"] = max(o["peak_force_N"], float(fmag[a:b].max()))
+            if ftrue is not None:
+                o["peak_true_force_N"] = max(o["peak_true_force_N"], float(np.max(ftrue[a:b])))
+
+    def records(self) -> list[dict]:
+        """The finished collisions (an open one is not reported), with CoV and CoF."""
+        recs = [dict(r) for r in self._records]
+        for r in recs:
+            r.setdefault("peak_true_force_N", None)
+            if r["peak_true_force_N"] is None:
+                del r["peak_true_force_N"]
+        return _add_coefficients(recs, self.v0_mps)
+
+
 def find_collisions(
     t_s: np.ndarray,
     in_contact: np.ndarray,
@@ -66,7 +167,7 @@ def find_collisions(
     v0_mps: float,
     force_true: np.ndarray | None = None,
 ) -> list[dict]:
-    """Collision records of a rendered run (module docstring).
+    """Collision records of a rendered run (module docstring), from whole arrays.
 
     Parameters
     ----------
@@ -75,29 +176,15 @@ def find_collisions(
     force_off_N : gate release threshold; v0_mps : initial speed for CoV;
     force_true : (n, 3), optional true contact force.
     """
-    fmag = np.linalg.norm(force_mea, axis=1)
-    speed = np.linalg.norm(v_des, axis=1)
-    ftrue = np.linalg.norm(force_true, axis=1) if force_true is not None else None
-    records: list[dict] = []
-    for s, e in contact_intervals(in_contact):
-        i_in = s - 1
-        while i_in > 0 and fmag[i_in] >= force_off_N:
-            i_in -= 1
-        i_in = max(i_in, 0)
-        i_out = min(e, len(t_s) - 1)
-        rec = {
-            "i_start": int(s),
-            "i_end": int(i_out),
-            "t_start_s": float(t_s[s]),
-            "t_end_s": float(t_s[i_out]),
-            "speed_in_mps": float(speed[i_in]),
-            "speed_out_mps": float(speed[i_out]),
-            "peak_force_N": float(fmag[s:e].max()),
-        }
-        if ftrue is not None:
-            rec["peak_true_force_N"] = float(ftrue[s:e].max())
-        records.append(rec)
-    return _add_coefficients(records, v0_mps)
+    tr = CollisionTracker(force_off_N, v0_mps)
+    tr.update(
+        t_s,
+        in_contact,
+        np.linalg.norm(force_mea, axis=1),
+        np.linalg.norm(v_des, axis=1),
+        np.linalg.norm(force_true, axis=1) if force_true is not None else None,
+    )
+    return tr.records()
 
 
 def _add_coefficients(records: list[dict], v0_mps: float) -> list[dict]:
@@ -163,9 +250,8 @@ def contact_frequency(stiffness_N_per_m: float, m_s: float, m_t: float) -> float
 
 def identification_summary(
     collisions: list[dict],
-    k_hat: np.ndarray,
-    c_hat: np.ndarray,
-    updated: np.ndarray,
+    n_updates: int,
+    n_negative: int,
     m_s: float,
     m_t: float,
     k_ref: float,
@@ -173,18 +259,18 @@ def identification_summary(
     """Statistics of the identified contact parameters (paper §4, Eq. 25-26).
 
     One sample per collision: the estimate at the collision's end (the
-    identification "every time" of Eq. 26). Mean and population standard
+    identification "every time" of Eq. 26; ``k_hat_N_per_m`` and
+    ``c_hat_Ns_per_m`` of each record). Mean and population standard
     deviation (Eq. 26) of stiffness and damping; the largest relative
     stiffness error against ``k_ref`` (the scenario's stiffness); the fraction
     of identifier updates whose raw damping estimate was negative (the
     projected value handed to the controller never is); the contact frequency
     of Eq. 25 from the mean stiffness.
     """
-    ks = np.array([k_hat[c["i_end"]] for c in collisions], dtype=np.float64)
-    cs = np.array([c_hat[c["i_end"]] for c in collisions], dtype=np.float64)
-    upd = np.asarray(updated) > 0.5
+    ks = np.array([c["k_hat_N_per_m"] for c in collisions], dtype=np.float64)
+    cs = np.array([c["c_hat_Ns_per_m"] for c in collisions], dtype=np.float64)
     if len(ks) == 0:
-        return {"n_collisions": 0}
+        return {"n_collisions": 0, "updates": int(n_updates)}
     k_mean = float(ks.mean())
     return {
         "n_collisions": len(ks),
@@ -195,9 +281,7 @@ def identification_summary(
         "stiffness_max_rel_error": float(np.max(np.abs(ks - k_ref)) / k_ref),
         "damping_mean_Ns_per_m": float(cs.mean()),
         "damping_std_Ns_per_m": float(np.sqrt(np.mean((cs - cs.mean()) ** 2))),
-        "negative_damping_fraction": float(np.mean(np.asarray(c_hat)[upd] < 0.0))
-        if upd.any()
-        else 0.0,
-        "updates": int(upd.sum()),
+        "negative_damping_fraction": n_negative / n_updates if n_updates else 0.0,
+        "updates": int(n_updates),
         "contact_frequency_Hz": contact_frequency(k_mean, m_s, m_t),
     }

@@ -39,7 +39,7 @@ from .compensation.passivity import PO_STATE_SIZE
 from .config import MAX_DELAY_TICKS, MAX_INCREMENT_TICKS, Scenario, deg
 from .contact import two_faces
 from .dynamics import SERVICER, TARGET
-from .math3d import mat_from_array, rpy_to_mat, tf_inv
+from .math3d import mat_to_quat, rpy_to_mat
 from .robot.kinematics import (
     KR_QUANTEC_R2700_DH,
     KR_QUANTEC_R2700_HOME_RAD,
@@ -249,7 +249,7 @@ N_FLOATS = 2
 
 
 def _R(rpy_deg) -> tuple:
-    return mat_from_array(rpy_to_mat(*deg(rpy_deg)))
+    return tuple(float(x) for x in rpy_to_mat(*deg(rpy_deg)).ravel())
 
 
 def _p(v) -> tuple:
@@ -318,7 +318,9 @@ def build_model(sc: Scenario) -> Model:
     inertia = np.stack([sc.target.inertia, sc.servicer.inertia])
     R_ee_tool = _R(sc.robot.flange_to_tool_rpy_deg)
     p_ee_tool = _p(sc.robot.flange_to_tool_m)
-    R_tool_ee, p_tool_ee = tf_inv(R_ee_tool, p_ee_tool)
+    R_inv = np.array(R_ee_tool).reshape(3, 3).T  # T_tool_ee = T_ee_tool^-1
+    R_tool_ee = tuple(R_inv.ravel())
+    p_tool_ee = tuple(-(R_inv @ np.array(p_ee_tool)))
     servo = lag_coefficient(sc.robot.servo_time_constant_s, dt)
     rail_alpha = lag_coefficient(sc.rail.time_constant_s, dt)
     c = sc.contact
@@ -405,9 +407,7 @@ def initial_bodies(sc: Scenario) -> np.ndarray:
     R_sc_tool = rpy_to_mat(*deg(sc.servicer.tool_rpy_deg))
     # servicer attitude: tool axes aligned with the sensor axes at t = 0
     R_N_sc = R_tc_S @ R_sc_tool.T
-    from .math3d import mat_to_quat
-
-    bodies[SERVICER, 6:10] = mat_to_quat(mat_from_array(R_N_sc))
+    bodies[SERVICER, 6:10] = mat_to_quat.py_func(tuple(R_N_sc.ravel()))
     r_s = p_N_tip - R_N_sc @ np.asarray(sc.servicer.tool_position_m, dtype=np.float64)
     bodies[SERVICER, 0:3] = r_s
     v_rel_N = R_tc_S @ np.asarray(sc.initial.relative_velocity_mps, dtype=np.float64)

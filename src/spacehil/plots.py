@@ -36,7 +36,9 @@ def plot_run(res, out_dir: str | Path) -> list[Path]:
     ``summary`` and ``series``).
     """
     out = Path(out_dir)
-    s = res.series
+    # at most ~5000 points a line: a figure shows no more, and long runs plot fast
+    step = max(1, -(-len(res.series["t_s"]) // 5000))
+    s = {k: np.asarray(v)[::step] for k, v in res.series.items()}
     t = s["t_s"]
     has_truth = "truth_vx_mps" in s
     paths = []
@@ -51,9 +53,9 @@ def plot_run(res, out_dir: str | Path) -> list[Path]:
     ax.set_title(_title(res))
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.11, right=0.98, top=0.91, bottom=0.12, hspace=0.12)
     paths.append(out / PLOT_FILES[0])
-    fig.savefig(paths[-1], dpi=120)
+    fig.savefig(paths[-1], dpi=100)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(9, 4))
@@ -66,9 +68,9 @@ def plot_run(res, out_dir: str | Path) -> list[Path]:
     ax.set_title(_title(res))
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.11, right=0.98, top=0.91, bottom=0.12, hspace=0.12)
     paths.append(out / PLOT_FILES[1])
-    fig.savefig(paths[-1], dpi=120)
+    fig.savefig(paths[-1], dpi=100)
     plt.close(fig)
 
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
@@ -79,15 +81,17 @@ def plot_run(res, out_dir: str | Path) -> list[Path]:
     ax.set_title(_title(res))
     ax.grid(alpha=0.3, which="both")
     ax.legend(loc="best", fontsize=8)
-    ax2.plot(t, np.asarray(s["E_port_J"]) * 1e3, color="tab:green", lw=1.0,
-             label="port energy $E = \\sum F_{comp} \\cdot v_{des} T$ (Eq. 7)")  # fmt: skip
+    port_label = (
+        r"port energy $E = \sum F_{comp} \cdot v_{des} T$ (Eq. 7); < 0: the loop made energy"
+    )
+    ax2.plot(t, np.asarray(s["E_port_J"]) * 1e3, color="tab:green", lw=1.0, label=port_label)
     ax2.axhline(0.0, color="black", lw=0.5)
     ax2.set_xlabel("time [s]")
-    ax2.set_ylabel("port energy [mJ]\n(< 0: the loop made energy)")
+    ax2.set_ylabel("port energy [mJ]")
     ax2.grid(alpha=0.3)
     ax2.legend(loc="best", fontsize=8)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.11, right=0.98, top=0.91, bottom=0.12, hspace=0.12)
     paths.append(out / PLOT_FILES[2])
-    fig.savefig(paths[-1], dpi=120)
+    fig.savefig(paths[-1], dpi=100)
     plt.close(fig)
     return paths

@@ -16,6 +16,7 @@ itself (it allocates the log); the per-tick work it calls is.
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 import threading
@@ -32,9 +33,9 @@ from .config import Scenario, load_scenario
 from .errors import ConfigError, RunFault
 from .loop import COLUMNS, N_COLUMNS, SAFETY_STOPS, STATUS_MESSAGES, preroll, run_ticks
 from .metrics import (
+    CollisionTracker,
     collision_table,
     contact_frequency,
-    find_collisions,
     identification_summary,
     truth_collision_table,
 )
@@ -116,6 +117,7 @@ def run(
     *,
     truth: bool | TruthResult = True,
     quiet: bool = True,
+    log: str | Path = "memory",
     **updates: Any,
 ) -> RunResult:
     """Run the HIL loop (and the ground truth) on a scenario.
@@ -131,6 +133,11 @@ def run(
         strategy), to reuse it.
     quiet : bool
         If False, say when the compiled code is built for the first time.
+    log : "memory", "none" or a path
+        ``"memory"`` keeps the whole time series (``result.series``);
+        ``"none"`` keeps none (sweeps: only the summary, computed on the fly);
+        a path streams it to that Parquet file chunk by chunk, so memory
+        stays flat however long the run (``result.series`` is then empty).
     **updates
         Dotted-path overrides, e.g. ``**{"robot.transport_delay_s": 0.0}``.
 
@@ -164,33 +171,56 @@ def run(
             tick=-1,
         )
     n = sc.n_ticks
-    log = np.full((n, N_COLUMNS), np.nan)
+    streamed = log != "memory"
+    if log not in ("memory", "none") and not isinstance(log, str | Path):
+        raise ConfigError(f"log must be 'memory', 'none' or a Parquet path, got {log!r}")
+    buf = np.full((min(CHUNK_TICKS, n) if streamed else n, N_COLUMNS), np.nan)
+    writer = _ParquetStream(Path(log), sc) if streamed and log != "none" else None
+    tracker = CollisionTracker(sc.detection.force_off_N, _v0(sc))
+    ends = _EnergyEnds()
     rng = np.random.default_rng(sc.seed)
     done = 0
     fault = 0
     if notice is not None:  # the first chunk compiles run_ticks (if not cached)
-        run_ticks(m, make_data(sc, m), np.zeros((0, 6)), log[:0])
+        run_ticks(m, make_data(sc, m), np.zeros((0, 6)), buf[:0])
         notice.cancel()
-    while done < n:
-        c = min(CHUNK_TICKS, n - done)
-        noise = rng.standard_normal((c, 6))
-        k = int(run_ticks(m, d, noise, log[done : done + c]))
-        done += k
-        if k < c:
-            fault = int(d.ints[I_STATUS])
-            break
+    try:
+        while done < n:
+            c = min(CHUNK_TICKS, n - done)
+            noise = rng.standard_normal((c, 6))
+            rows = buf[:c] if streamed else buf[done : done + c]
+            if streamed:
+                rows[:] = np.nan
+            k = int(run_ticks(m, d, noise, rows))
+            fault = int(d.ints[I_STATUS]) if k < c else 0
+            chunk = rows[: k + (1 if fault else 0)]
+            _track(tracker, chunk)
+            ends.update(chunk)
+            if writer is not None:
+                writer.write(chunk)
+            done += k
+            if fault:
+                break
+    finally:
+        if writer is not None:
+            writer.close()
     loop_wall = time.perf_counter() - t_wall
-    n_rows = done + (1 if fault else 0)
-    log = log[:n_rows]
-    series = {name: log[:, i] for i, name in enumerate(COLUMNS)}
+    if streamed:
+        series: dict[str, np.ndarray] = {}
+        full = None
+    else:
+        full = buf[: done + (1 if fault else 0)]
+        series = {name: full[:, i] for i, name in enumerate(COLUMNS)}
 
     tr = None
     if isinstance(truth, TruthResult):
         tr = truth
     elif truth:
         tr = simulate_scenario_truth(sc, m)
-    summary = summarize(sc, series, tr, d, fault, done, loop_wall)
-    result = RunResult(scenario=sc, series=series, summary=summary, truth=tr, log=log)
+    summary = summarize(sc, tracker, ends, tr, d, fault, done, loop_wall)
+    if writer is not None:
+        summary["timeseries"] = str(writer.path)
+    result = RunResult(scenario=sc, series=series, summary=summary, truth=tr, log=full)
     if fault and fault not in SAFETY_STOPS:
         raise RunFault(
             f"tick {done} (t = {done * sc.sample_time_s:.3f} s): "
@@ -199,6 +229,72 @@ def run(
             partial=result,
         )
     return result
+
+
+_C = {name: i for i, name in enumerate(COLUMNS)}
+
+
+def _norm3(chunk: np.ndarray, first: str) -> np.ndarray:
+    i = _C[first]
+    return np.sqrt(chunk[:, i] ** 2 + chunk[:, i + 1] ** 2 + chunk[:, i + 2] ** 2)
+
+
+def _track(tracker: CollisionTracker, chunk: np.ndarray) -> None:
+    tracker.update(
+        chunk[:, _C["t_s"]],
+        chunk[:, _C["in_contact"]],
+        _norm3(chunk, "mea_Fx_N"),
+        _norm3(chunk, "des_vx_mps"),
+        _norm3(chunk, "true_Fx_N"),
+        chunk[:, _C["k_hat_N_per_m"]],
+        chunk[:, _C["c_hat_Ns_per_m"]],
+        chunk[:, _C["id_updated"]],
+    )
+
+
+class _EnergyEnds:
+    """First and last port/kinetic energies of a run, chunk by chunk."""
+
+    def __init__(self):
+        self.ke0 = self.ke1 = self.e1 = None
+
+    def update(self, chunk: np.ndarray) -> None:
+        if len(chunk):
+            if self.ke0 is None:
+                self.ke0 = float(chunk[0, _C["kinetic_energy_J"]])
+            self.ke1 = float(chunk[-1, _C["kinetic_energy_J"]])
+            self.e1 = float(chunk[-1, _C["E_port_J"]])
+
+
+class _ParquetStream:
+    """Writes a run's time series to Parquet chunk by chunk (memory stays flat)."""
+
+    def __init__(self, path: Path, sc: Scenario):
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        from .results import unit_of
+
+        self.pa = pa
+        self.path = path
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.schema = pa.schema(
+            [pa.field(c, pa.float64()) for c in COLUMNS],
+            metadata={
+                b"spacehil.units": json.dumps({c: unit_of(c) for c in COLUMNS}).encode(),
+                b"spacehil.scenario": sc.model_dump_json().encode(),
+                b"spacehil.version": __version__.encode(),
+            },
+        )
+        self.writer = pq.ParquetWriter(path, self.schema, compression="zstd")
+
+    def write(self, chunk: np.ndarray) -> None:
+        if len(chunk):
+            arrays = [self.pa.array(chunk[:, i]) for i in range(chunk.shape[1])]
+            self.writer.write_table(self.pa.Table.from_arrays(arrays, schema=self.schema))
+
+    def close(self) -> None:
+        self.writer.close()
 
 
 def simulate_scenario_truth(sc: Scenario, m=None) -> TruthResult:
@@ -230,22 +326,10 @@ def _v0(sc: Scenario) -> float:
     return float(np.linalg.norm(sc.initial.relative_velocity_mps))
 
 
-def _stack(series: dict[str, np.ndarray], names: tuple[str, ...]) -> np.ndarray:
-    return np.stack([series[n] for n in names], axis=1)
-
-
-def summarize(sc, series, tr, d, fault: int, done: int, loop_wall: float) -> dict:
-    """The ``summary.json`` content of a run."""
+def summarize(sc, tracker, ends, tr, d, fault: int, done: int, loop_wall: float) -> dict:
+    """The ``summary.json`` content of a run (from its collision tracker)."""
     v0 = _v0(sc)
-    rendered = find_collisions(
-        series["t_s"],
-        series["in_contact"],
-        _stack(series, ("mea_Fx_N", "mea_Fy_N", "mea_Fz_N")),
-        _stack(series, ("des_vx_mps", "des_vy_mps", "des_vz_mps")),
-        sc.detection.force_off_N,
-        v0,
-        force_true=_stack(series, ("true_Fx_N", "true_Fy_N", "true_Fz_N")),
-    )
+    rendered = tracker.records()
     truth_coll = truth_collision_table(tr.collisions, v0) if tr is not None else []
     summary: dict[str, Any] = {
         "software": {"name": "spacehil", "version": __version__},
@@ -269,9 +353,8 @@ def summarize(sc, series, tr, d, fault: int, done: int, loop_wall: float) -> dic
     if get_strategy(sc.strategy).identification:
         summary["identification"] = identification_summary(
             rendered,
-            series["k_hat_N_per_m"],
-            series["c_hat_Ns_per_m"],
-            series["id_updated"],
+            tracker.n_updates,
+            tracker.n_negative,
             sc.servicer.mass_kg,
             sc.target.mass_kg,
             sc.contact.stiffness_N_per_m,
@@ -279,11 +362,11 @@ def summarize(sc, series, tr, d, fault: int, done: int, loop_wall: float) -> dic
     summary["contact_frequency_nominal_Hz"] = contact_frequency(
         sc.contact.stiffness_N_per_m, sc.servicer.mass_kg, sc.target.mass_kg
     )
-    if len(series["E_port_J"]):
+    if ends.ke0 is not None:
         summary["energy"] = {
-            "E_port_final_J": float(series["E_port_J"][-1]),
-            "kinetic_energy_initial_J": float(series["kinetic_energy_J"][0]),
-            "kinetic_energy_final_J": float(series["kinetic_energy_J"][-1]),
+            "E_port_final_J": ends.e1,
+            "kinetic_energy_initial_J": ends.ke0,
+            "kinetic_energy_final_J": ends.ke1,
             "truth_kinetic_energy_final_J": (
                 float(tr.kinetic_energy_J[min(done, len(tr.kinetic_energy_J)) - 1])
                 if tr is not None and done > 0

@@ -20,43 +20,72 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.integrate import solve_ivp
-from scipy.optimize import minimize_scalar
 
 from ._jit import kernel
 from .contact import contact_wrench
 from .dynamics import _pair_derivative_into, tool_relative_state
+from .loop import relative_kinetic_energy
 from .math3d import dot, sub
+from .model import Data
 
 __all__ = ["TruthResult", "simulate_truth", "truth_derivative", "Collision"]
 
 
 @kernel
-def truth_derivative(y, mass, inertia, inertia_inv, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool, faces):
-    """``dy/dt`` of both satellites (26 states) under the contact wrench of state ``y``."""
-    bodies = y.reshape(2, 13)
-    R_S_tool, p_S, v_S, w_S = tool_relative_state(bodies, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool)
-    F_S, M_S, pen = contact_wrench(faces, p_S, v_S)
+def _load(y, d):
+    for i in range(2):
+        for j in range(13):
+            d.bodies[i, j] = y[13 * i + j]
+            d.rk_work[0, 13 * i + j] = y[13 * i + j]
+
+
+@kernel
+def truth_derivative(y, M, D):
+    """``dy/dt`` of both satellites (26 states) under the contact wrench of state ``y``.
+
+    ``M``, ``D``: the model's record and a scratch data record (the state is
+    copied into it, so these kernels share their compiled callees with the
+    tick's). Not real-time safe (returns a new array, for ``solve_ivp``).
+    """
+    m = M[0]
+    d = D[0]
+    _load(y, d)
+    R_S_tool, p_S, v_S, w_S = tool_relative_state(
+        d.bodies, m.R_tc_S, m.p_tc_S, m.R_sc_tool, m.p_sc_tool
+    )
+    F_S, M_S, pen = contact_wrench(m.faces, p_S, v_S)
+    _pair_derivative_into(
+        d.rk_work[0], F_S, M_S, m.R_tc_S, m.p_tc_S, m.mass, m.inertia, m.inertia_inv, d.rk_work[1]
+    )
     out = np.empty(26)
-    _pair_derivative_into(y, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, out)
+    for j in range(26):
+        out[j] = d.rk_work[1, j]
     return out
 
 
 @kernel
-def _port_state(y, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool, faces):
-    """Tool position/velocity (sensor frame), wrench and penetration per face."""
-    bodies = y.reshape(2, 13)
-    R_S_tool, p_S, v_S, w_S = tool_relative_state(bodies, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool)
-    F_S, M_S, pen = contact_wrench(faces, p_S, v_S)
-    out = np.empty(12 + faces.shape[0])
-    for j in range(3):
-        out[j] = p_S[j]
-        out[3 + j] = v_S[j]
-        out[6 + j] = F_S[j]
-        out[9 + j] = M_S[j]
-    for f in range(faces.shape[0]):
-        n = (faces[f, 3], faces[f, 4], faces[f, 5])
-        out[12 + f] = -dot(sub(p_S, (faces[f, 0], faces[f, 1], faces[f, 2])), n)
+def _port_states(Y, M, D):
+    """Per row of ``Y`` (n, 26): tool position, velocity (sensor frame), wrench,
+    penetration of each face, and the relative kinetic energy: (n, 12 + nf + 1)."""
+    m = M[0]
+    d = D[0]
+    nf = m.faces.shape[0]
+    out = np.empty((Y.shape[0], 13 + nf))
+    for i in range(Y.shape[0]):
+        _load(Y[i], d)
+        R_S_tool, p_S, v_S, w_S = tool_relative_state(
+            d.bodies, m.R_tc_S, m.p_tc_S, m.R_sc_tool, m.p_sc_tool
+        )
+        F_S, M_S, pen = contact_wrench(m.faces, p_S, v_S)
+        for j in range(3):
+            out[i, j] = p_S[j]
+            out[i, 3 + j] = v_S[j]
+            out[i, 6 + j] = F_S[j]
+            out[i, 9 + j] = M_S[j]
+        for f in range(nf):
+            n = (m.faces[f, 3], m.faces[f, 4], m.faces[f, 5])
+            out[i, 12 + f] = -dot(sub(p_S, (m.faces[f, 0], m.faces[f, 1], m.faces[f, 2])), n)
+        out[i, 12 + nf] = relative_kinetic_energy(d.bodies, m.mass, m.inertia)
     return out
 
 
@@ -87,16 +116,6 @@ class TruthResult:
     n_rhs: int = 0
 
 
-def _relative_ke(y: np.ndarray, mass: np.ndarray, inertia: np.ndarray) -> float:
-    b = y.reshape(2, 13)
-    E = 0.0
-    for i in range(2):
-        w = b[i, 10:13]
-        E += 0.5 * mass[i] * float(b[i, 3:6] @ b[i, 3:6]) + 0.5 * float(w @ inertia[i] @ w)
-    vcm = (mass[0] * b[0, 3:6] + mass[1] * b[1, 3:6]) / mass.sum()
-    return E - 0.5 * mass.sum() * float(vcm @ vcm)
-
-
 def simulate_truth(
     m,
     bodies0: np.ndarray,
@@ -119,9 +138,13 @@ def simulate_truth(
         Sample times (default: every ``m.dt``, like the loop's ticks).
     method, rtol, atol : solve_ivp settings.
     """
-    geom = (m.R_tc_S, m.p_tc_S, m.R_sc_tool, m.p_sc_tool)
+    from scipy.integrate import solve_ivp  # imported here: scipy is slow to import
+    from scipy.optimize import minimize_scalar
+
     faces = m.faces
     nf = faces.shape[0]
+    D = Data(**{name: 0 for name in Data._dtype.names}).arr  # scratch record
+    M = m.arr
     if t_eval is None:
         n = int(round(duration_s / m.dt))
         t_eval = np.arange(n) * m.dt
@@ -129,15 +152,18 @@ def simulate_truth(
 
     def rhs(t, y):
         counter[0] += 1
-        return truth_derivative(y, m.mass, m.inertia, m.inertia_inv, *geom, faces)
+        return truth_derivative(y, M, D)
+
+    def port_of(y):
+        return _port_states(np.ascontiguousarray(y).reshape(1, 26), M, D)[0]
 
     def pen_of(y, f):
-        return _port_state(np.ascontiguousarray(y), *geom, faces)[12 + f]
+        return port_of(y)[12 + f]
 
     y = bodies0.reshape(-1).astype(np.float64).copy()
     t = 0.0
     segments: list = []  # (t0, t1, sol, contact_face or -1)
-    p0 = _port_state(y, *geom, faces)[12:]
+    p0 = port_of(y)[12 : 12 + nf]
     face = int(np.argmax(p0)) if np.max(p0) > 0 else -1
     guard = 0
     while t < duration_s - 1e-15 and guard < 100_000:
@@ -191,22 +217,21 @@ def simulate_truth(
             filled |= sel
     if not np.all(filled):  # beyond the last segment (only after a failed integration)
         states[~filled] = segments[-1][2](segments[-1][1])
-    port = np.array([_port_state(np.ascontiguousarray(s), *geom, faces) for s in states])
-    ke = np.array([_relative_ke(s, m.mass, m.inertia) for s in states])
+    port = _port_states(np.ascontiguousarray(states), M, D)
+    ke = port[:, 12 + nf]
 
     collisions: list[Collision] = []
     for t0, t1, s, f in segments:
         if f < 0:
             continue
-        ps0 = _port_state(np.ascontiguousarray(s(t0)), *geom, faces)
-        ps1 = _port_state(np.ascontiguousarray(s(t1)), *geom, faces)
+        ps0 = port_of(s(t0))
+        ps1 = port_of(s(t1))
 
         def neg_force(tt, s=s):
-            port = _port_state(np.ascontiguousarray(s(tt)), *geom, faces)
-            return -float(np.linalg.norm(port[6:9]))
+            return -float(np.linalg.norm(port_of(s(tt))[6:9]))
 
         grid = np.linspace(t0, t1, 401)
-        vals = np.array([-neg_force(g) for g in grid])
+        vals = np.linalg.norm(_port_states(np.ascontiguousarray(s(grid).T), M, D)[:, 6:9], axis=1)
         i_max = int(np.argmax(vals))
         lo, hi = grid[max(i_max - 1, 0)], grid[min(i_max + 1, len(grid) - 1)]
         res = minimize_scalar(neg_force, bounds=(lo, hi), method="bounded", options={"xatol": 1e-9})

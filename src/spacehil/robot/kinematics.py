@@ -847,7 +847,7 @@ def check_spherical_wrist_dh(dh) -> np.ndarray:
             )
     for i, alpha_exp in enumerate(_EXPECTED_ALPHA):
         alpha = float(arr[i, 1])
-        if abs(wrap_angle(alpha - alpha_exp)) > 1e-12:
+        if abs(wrap_angle.py_func(alpha - alpha_exp)) > 1e-12:  # plain Python at set-up
             raise ValueError(
                 f"DH row {i + 1} (joint {i + 1}): alpha = {alpha!r} rad, the closed-form IK of "
                 f"the spherical-wrist arm needs alpha = {alpha_exp!r} rad"

@@ -1,0 +1,100 @@
+"""Batches of runs on all cores: sweeps of thousands of scenarios.
+
+``run_batch(scenarios)`` runs every scenario with the same compiled code as a
+single run (:func:`spacehil.run` with ``log="none"``: the summary is computed
+on the fly and no time series is kept), one worker process per core, and
+returns the summaries in order. A scenario run in a batch gives exactly the
+summary it gives alone.
+
+Why processes and not one compiled call over many scenarios: the tick is
+already compiled and allocation-free, a process pool costs about a
+millisecond to start, and a worker runs each scenario through the one code
+path that single runs use (so the batch cannot drift from it). The standard
+library's ``concurrent.futures`` is all it needs; for clusters the same
+``_run_one`` can be mapped with Dask.
+
+Not real-time safe.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+from .config import Scenario, scenario_from_dict
+from .errors import RunFault
+
+__all__ = ["run_batch", "default_workers"]
+
+
+def default_workers() -> int:
+    """One worker per core the process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _run_one(args: tuple[dict, bool]) -> dict:
+    """Run one scenario (given as a dict) and return its summary (in a worker)."""
+    from .runner import run
+
+    data, truth = args
+    sc = scenario_from_dict(data)
+    try:
+        return run(sc, truth=truth, log="none").summary
+    except RunFault as exc:
+        if exc.partial is not None:
+            return {**exc.partial.summary, "fault": str(exc)}
+        return {"scenario": data, "status": "fault", "fault": str(exc), "ticks": 0}
+
+
+def run_batch(
+    scenarios: Iterable[Scenario],
+    *,
+    workers: int | None = None,
+    truth: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Run many scenarios on ``workers`` processes (default: all cores).
+
+    Parameters
+    ----------
+    scenarios : iterable of Scenario
+        Each one a whole scenario (build variations with
+        :meth:`Scenario.with_updates`); sweeps must be expanded first.
+    workers : int, optional
+        Number of worker processes; 1 runs in this process.
+    truth : bool
+        Also simulate each scenario's ground truth (slower).
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each scenario.
+
+    Returns
+    -------
+    list of dict
+        The summaries, in the order of ``scenarios``. A faulting scenario
+        gives its partial summary with a ``"fault"`` entry instead of
+        stopping the batch.
+    """
+    items: Sequence[tuple[dict, bool]] = [(sc.model_dump(mode="json"), truth) for sc in scenarios]
+    total = len(items)
+    n_workers = workers or default_workers()
+    out: list[dict[str, Any]] = []
+    if n_workers <= 1 or total <= 1:
+        for i, item in enumerate(items):
+            out.append(_run_one(item))
+            if progress:
+                progress(i + 1, total)
+        return out
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+    chunksize = max(1, min(16, total // (4 * n_workers)))
+    with ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx) as pool:
+        for i, summary in enumerate(pool.map(_run_one, items, chunksize=chunksize)):
+            out.append(summary)
+            if progress:
+                progress(i + 1, total)
+    return out
