@@ -1,6 +1,6 @@
 """Command line: ``spacehil run SCENARIO [--strategy none] [--out DIR]``,
-``spacehil compare SCENARIO [--strategies none,paper] [--out DIR]`` and
-``spacehil report DIR``.
+``spacehil compare SCENARIO [--strategies none,paper] [--out DIR]``,
+``spacehil report DIR`` and ``spacehil bench [--json] [--quick] [--memory]``.
 
 Typer for the commands, rich for the tables. ``--set key=value`` overrides a
 scenario field by its dotted path (values parsed as TOML), e.g.
@@ -347,6 +347,34 @@ def report(
             )
     print_compare_tables(manifest, summaries)
     _print_figures(compare_dir)
+
+
+@app.command()
+def bench(
+    json_: Annotated[
+        bool, typer.Option("--json", help="print one JSON object on stdout (table on stderr)")
+    ] = False,
+    quick: Annotated[
+        bool, typer.Option("--quick", help="fewer repetitions and a small batch (tests, CI)")
+    ] = False,
+    memory: Annotated[
+        bool, typer.Option("--memory", help="also measure the memory of a 1-hour run (slow)")
+    ] = False,
+) -> None:
+    """Measure the tick, a run, MuJoCo beside it, a batch, the arithmetic limit and the
+    start-up; print medians and ratios beside the targets (never fails on a missed one)."""
+    import json
+
+    from .bench import print_bench, run_bench
+
+    result = run_bench(
+        quick=quick, memory=memory, progress=lambda msg: err_console.print(f"[dim]{msg}[/dim]")
+    )
+    out = Console(stderr=True, width=None if sys.stderr.isatty() else 120) if json_ else console
+    print_bench(result, out)
+    if json_:
+        sys.stdout.write(json.dumps(result, indent=2) + "\n")
+        sys.stdout.flush()
 
 
 @app.command()

@@ -40,9 +40,10 @@ def servo_response(q, qd, u, alpha, qd_max, qdd_max, dt):
     clamp of the command).
     """
     n_sat = 0
+    inv_dt = 1.0 / dt
     for j in range(q.shape[0]):
         target = q[j] + alpha[j] * (u[j] - q[j])
-        v = (target - q[j]) / dt
+        v = (target - q[j]) * inv_dt
         lo = qd[j] - qdd_max[j] * dt
         hi = qd[j] + qdd_max[j] * dt
         if -qd_max[j] > lo:

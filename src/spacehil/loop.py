@@ -221,9 +221,10 @@ def relative_kinetic_energy(bodies, mass, inertia):
     so that it is the energy the contact can exchange.
     """
     M = mass[0] + mass[1]
-    vx = (mass[0] * bodies[0, 3] + mass[1] * bodies[1, 3]) / M
-    vy = (mass[0] * bodies[0, 4] + mass[1] * bodies[1, 4]) / M
-    vz = (mass[0] * bodies[0, 5] + mass[1] * bodies[1, 5]) / M
+    r = 1.0 / M
+    vx = (mass[0] * bodies[0, 3] + mass[1] * bodies[1, 3]) * r
+    vy = (mass[0] * bodies[0, 4] + mass[1] * bodies[1, 4]) * r
+    vz = (mass[0] * bodies[0, 5] + mass[1] * bodies[1, 5]) * r
     return kinetic_energy(bodies, mass, inertia) - 0.5 * M * (vx * vx + vy * vy + vz * vz)
 
 
@@ -291,9 +292,17 @@ def command_from_pose(m, d, R_S_tool, p_S_tool):
 
 
 @kernel
+def _ring(i, n):
+    """``i mod n`` for ``-n <= i < n`` without an integer division."""
+    return i + n if i < 0 else i
+
+
+@kernel
 def _push_command(m, d):
     n = m.cmd_len
-    h = (d.ints[I_CMD_HEAD] + 1) % n
+    h = d.ints[I_CMD_HEAD] + 1
+    if h >= n:
+        h = 0
     for j in range(7):
         d.cmd_buf[h, j] = d.q_cmd[j]
     d.ints[I_CMD_HEAD] = h
@@ -305,13 +314,13 @@ def _robot_follow(m, d):
     n = m.cmd_len
     h = d.ints[I_CMD_HEAD]
     # read the delayed command per axis without allocating
-    u0 = d.cmd_buf[(h - m.axis_delay[0]) % n, 0]
-    u1 = d.cmd_buf[(h - m.axis_delay[1]) % n, 1]
-    u2 = d.cmd_buf[(h - m.axis_delay[2]) % n, 2]
-    u3 = d.cmd_buf[(h - m.axis_delay[3]) % n, 3]
-    u4 = d.cmd_buf[(h - m.axis_delay[4]) % n, 4]
-    u5 = d.cmd_buf[(h - m.axis_delay[5]) % n, 5]
-    u6 = d.cmd_buf[(h - m.axis_delay[6]) % n, 6]
+    u0 = d.cmd_buf[_ring(h - m.axis_delay[0], n), 0]
+    u1 = d.cmd_buf[_ring(h - m.axis_delay[1], n), 1]
+    u2 = d.cmd_buf[_ring(h - m.axis_delay[2], n), 2]
+    u3 = d.cmd_buf[_ring(h - m.axis_delay[3], n), 3]
+    u4 = d.cmd_buf[_ring(h - m.axis_delay[4], n), 4]
+    u5 = d.cmd_buf[_ring(h - m.axis_delay[5], n), 5]
+    u6 = d.cmd_buf[_ring(h - m.axis_delay[6], n), 6]
     u = (u0, u1, u2, u3, u4, u5, u6)
     n_sat = servo_response(d.q_act, d.qd_act, u, m.servo_alpha, m.qd_max, m.qdd_max, m.dt)
     if n_sat > 0:

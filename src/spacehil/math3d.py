@@ -218,27 +218,31 @@ def mat_to_quat(R):
     tr = R[0] + R[4] + R[8]
     if tr >= R[0] and tr >= R[4] and tr >= R[8]:
         s = math.sqrt(1.0 + tr) * 2.0
+        r = 1.0 / s
         w = 0.25 * s
-        x = (R[7] - R[5]) / s
-        y = (R[2] - R[6]) / s
-        z = (R[3] - R[1]) / s
+        x = (R[7] - R[5]) * r
+        y = (R[2] - R[6]) * r
+        z = (R[3] - R[1]) * r
     elif R[0] >= R[4] and R[0] >= R[8]:
         s = math.sqrt(1.0 + R[0] - R[4] - R[8]) * 2.0
-        w = (R[7] - R[5]) / s
+        r = 1.0 / s
+        w = (R[7] - R[5]) * r
         x = 0.25 * s
-        y = (R[1] + R[3]) / s
-        z = (R[2] + R[6]) / s
+        y = (R[1] + R[3]) * r
+        z = (R[2] + R[6]) * r
     elif R[4] >= R[8]:
         s = math.sqrt(1.0 + R[4] - R[0] - R[8]) * 2.0
-        w = (R[2] - R[6]) / s
-        x = (R[1] + R[3]) / s
+        r = 1.0 / s
+        w = (R[2] - R[6]) * r
+        x = (R[1] + R[3]) * r
         y = 0.25 * s
-        z = (R[5] + R[7]) / s
+        z = (R[5] + R[7]) * r
     else:
         s = math.sqrt(1.0 + R[8] - R[0] - R[4]) * 2.0
-        w = (R[3] - R[1]) / s
-        x = (R[2] + R[6]) / s
-        y = (R[5] + R[7]) / s
+        r = 1.0 / s
+        w = (R[3] - R[1]) * r
+        x = (R[2] + R[6]) * r
+        y = (R[5] + R[7]) * r
         z = 0.25 * s
     if w < 0.0:
         w, x, y, z = -w, -x, -y, -z
@@ -249,6 +253,10 @@ def mat_to_quat(R):
 def quat_rotate(q, v):
     """Rotate the 3-vector ``v`` by the unit quaternion ``q`` (``R(q) @ v``)."""
     return mat_vec(quat_to_mat(q), v)
+
+
+_R6, _R20, _R42, _R72 = 1.0 / 6.0, 1.0 / 20.0, 1.0 / 42.0, 1.0 / 72.0
+_R12, _R30, _R56 = 1.0 / 12.0, 1.0 / 30.0, 1.0 / 56.0
 
 
 @kernel
@@ -265,8 +273,9 @@ def quat_exp(phi):
     if a2 < 1e-4:
         h2 = 0.25 * a2  # (|phi|/2)^2
         # sin(h)/h and cos(h) as polynomials in h^2
-        sh = 1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0 * (1.0 - h2 / 72.0)))
-        c = 1.0 - h2 / 2.0 * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0 * (1.0 - h2 / 56.0)))
+        # (reciprocals of the factorial ratios as constants: no divisions)
+        sh = 1.0 - h2 * _R6 * (1.0 - h2 * _R20 * (1.0 - h2 * _R42 * (1.0 - h2 * _R72)))
+        c = 1.0 - h2 * 0.5 * (1.0 - h2 * _R12 * (1.0 - h2 * _R30 * (1.0 - h2 * _R56)))
         s = 0.5 * sh
     else:
         a = math.sqrt(a2)

@@ -34,7 +34,7 @@ import math
 import numpy as np
 
 from .compensation import get_strategy
-from .compensation.identification import ID_R, ID_STATE_SIZE, RLS, SAGE_HUSA
+from .compensation.identification import ID_BPOW, ID_R, ID_STATE_SIZE, RLS, SAGE_HUSA
 from .compensation.passivity import PO_STATE_SIZE
 from .config import MAX_DELAY_TICKS, MAX_INCREMENT_TICKS, Scenario, deg
 from .contact import two_faces
@@ -430,6 +430,7 @@ def _id_state(sc: Scenario) -> np.ndarray:
     s = np.zeros(ID_STATE_SIZE)
     r0 = sc.compensation.identification.initial_measurement_noise_N
     s[ID_R] = (r0 if r0 is not None else _r_min(sc)) ** 2
+    s[ID_BPOW] = 1.0
     return s
 
 

@@ -87,7 +87,9 @@ def sensor_measure(
     for j in range(6):
         buf[head, j] = w_true[j]
     # oldest sample = the one written n-1 ticks ago = slot (head + 1) mod n
-    old = (head + 1) % n
+    old = head + 1
+    if old >= n:
+        old = 0
     for j in range(6):
         u = buf[old, j]
         y = a * filt[j] + (1.0 - a) * u_prev[j] + c1 * (u - u_prev[j])

@@ -82,7 +82,8 @@ ID_WINDOW = 2  # ticks in contact since the window restarted
 ID_HEAD = 3  # ring-buffer head
 ID_UPDATED = 4  # 1 if this tick updated the estimate
 ID_PRIMED = 5  # 1 once the filters were initialised on the first sample
-ID_STATE_SIZE = 6
+ID_BPOW = 6  # b^j of the Sage-Husa weights (0 or 1 before the first update)
+ID_STATE_SIZE = 7
 
 
 @kernel
@@ -115,7 +116,10 @@ def sage_husa_update(X, P, s, h0, h1, z, Q, b, R_min):
     Ph1 = P10 * h0 + P11 * h1
     hPh = h0 * Ph0 + h1 * Ph1
     j = s[ID_UPDATES]
-    d = (1.0 - b) / (1.0 - b ** (j + 1.0))
+    # b^(j+1) as a running product (no pow per update); 0 means "not started"
+    bpow = (s[ID_BPOW] if s[ID_BPOW] > 0.0 else 1.0) * b
+    s[ID_BPOW] = bpow
+    d = (1.0 - b) / (1.0 - bpow)
     R = (1.0 - d) * s[ID_R] + d * (e * e - hPh)
     if not R > R_min:  # also catches NaN
         R = R_min
@@ -236,7 +240,9 @@ def identify_step(
             zi[j, 1] = x6[j]
         s[ID_PRIMED] = 1.0
     head = int(s[ID_HEAD])
-    head = (head + 1) % n_buf
+    head = head + 1
+    if head >= n_buf:
+        head = 0
     buf[head, 0] = F_mea[0]
     buf[head, 1] = F_mea[1]
     buf[head, 2] = F_mea[2]
@@ -255,7 +261,9 @@ def identify_step(
     # the contact law does not hold: F = 0 while k p < 0) before the window opens
     if s[ID_WINDOW] <= n + ip[8]:
         return False
-    old = (head + 1) % n_buf  # written n ticks ago
+    old = head + 1  # written n ticks ago
+    if old >= n_buf:
+        old = 0
     fx, fy, fz = buf[head, 0], buf[head, 1], buf[head, 2]
     fn = math.sqrt(fx * fx + fy * fy + fz * fz)
     if not fn > 0.0:

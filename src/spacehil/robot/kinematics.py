@@ -147,6 +147,7 @@ __all__ = [
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
+_INV_TWO_PI = 1.0 / _TWO_PI
 _HALF_PI = 0.5 * math.pi
 
 # ------------------------------------------------------------------ robot data
@@ -222,7 +223,7 @@ _REACH_COS_TOL = 1e-12
 @kernel
 def wrap_angle(x):
     """Angle ``x`` [rad] wrapped to (-pi, pi]. Real-time safe."""
-    return x - _TWO_PI * math.ceil((x - _PI) / _TWO_PI)
+    return x - _TWO_PI * math.ceil((x - _PI) * _INV_TWO_PI)
 
 
 @kernel
@@ -598,8 +599,9 @@ def ik_branch(dh, R_base_ee, p_base_ee, q_ref, branch, out):
         c1 = math.cos(t1)
         s1 = math.sin(t1)
     else:
-        c1 = xw / rho
-        s1 = yw / rho
+        r_rho = 1.0 / rho
+        c1 = xw * r_rho
+        s1 = yw * r_rho
         t1 = math.atan2(yw, xw)
         if sh == 1:
             t1 += _PI
@@ -607,12 +609,12 @@ def ik_branch(dh, R_base_ee, p_base_ee, q_ref, branch, out):
             s1 = -s1
     L2 = a3 * a3 + d4 * d4
     L = math.sqrt(L2)
-    cb = a3 / L  # cos, sin of beta = atan2(d4, a3)
-    sb = d4 / L
+    r_L = 1.0 / L
+    cb = a3 * r_L  # cos, sin of beta = atan2(d4, a3)
+    sb = d4 * r_L
     X = xw * c1 + yw * s1 - a1
     Y = d1 - zw
-    K = (X * X + Y * Y - a2 * a2 - L2) / (2.0 * a2)
-    cg = K / L
+    cg = (X * X + Y * Y - a2 * a2 - L2) * r_L / (2.0 * a2)
     if cg > 1.0 + _REACH_COS_TOL or cg < -1.0 - _REACH_COS_TOL:
         return 0
     if cg > 1.0:
@@ -630,10 +632,10 @@ def ik_branch(dh, R_base_ee, p_base_ee, q_ref, branch, out):
     v = a3 * s3 + d4 * c3
     # t2 = phi - psi, phi = atan2(Y, X), psi = atan2(v, a2 + u)
     rp = math.sqrt(X * X + Y * Y)
-    cp, sp = (X / rp, Y / rp) if rp > 0.0 else (1.0, 0.0)
+    cp, sp = (X * (1.0 / rp), Y * (1.0 / rp)) if rp > 0.0 else (1.0, 0.0)
     w2 = a2 + u
     rq = math.sqrt(v * v + w2 * w2)
-    cq, sq = (w2 / rq, v / rq) if rq > 0.0 else (1.0, 0.0)
+    cq, sq = (w2 * (1.0 / rq), v * (1.0 / rq)) if rq > 0.0 else (1.0, 0.0)
     c2 = cp * cq + sp * sq
     s2 = sp * cq - cp * sq
     t2 = math.atan2(s2, c2)
@@ -678,15 +680,15 @@ def nearest_in_limits(x, ref, lo, hi):
     # nearest to ref overall; if outside, the congruent value just inside the violated
     # limit is the nearest to ref among those within the limits (|v - ref| grows by 2 pi
     # per step away from ref). One multiplication per candidate keeps rounding minimal.
-    m = math.floor((ref - x) / _TWO_PI + 0.5)
+    m = math.floor((ref - x) * _INV_TWO_PI + 0.5)
     v = x + _TWO_PI * m
     if v > hi:
-        m -= math.ceil((v - hi) / _TWO_PI)
+        m -= math.ceil((v - hi) * _INV_TWO_PI)
         v = x + _TWO_PI * m
         if v > hi:  # rounding guard
             v = x + _TWO_PI * (m - 1.0)
     elif v < lo:
-        m += math.ceil((lo - v) / _TWO_PI)
+        m += math.ceil((lo - v) * _INV_TWO_PI)
         v = x + _TWO_PI * m
         if v < lo:
             v = x + _TWO_PI * (m + 1.0)
