@@ -320,3 +320,32 @@ def test_out_of_contact_the_observer_is_silent():
     st_ = np.zeros(PO_STATE_SIZE)
     Fa = _pc(st_, (100, 0, 0), (-0.02, 0, 0), contact=False)
     assert Fa == (0.0, 0.0, 0.0) and st_[PO_E_OBS] == 0.0
+
+
+def test_a_negative_damping_estimate_never_reaches_the_controller():
+    """The identifier's raw estimate may go negative (the paper saw it); the
+    damping handed to the observer/controller is projected to >= 0."""
+    from spacehil._jit import kernel
+    from spacehil.compensation.chain import compensate
+    from spacehil.config import Scenario
+    from spacehil.model import build_model, make_data
+
+    @kernel
+    def _comp(M, D, c_raw):
+        m = M[0]
+        d = D[0]
+        d.id_X[1] = c_raw
+        d.w_valid[0] = 50.0
+        return compensate(m, d, (-0.124, 0.0, 0.0), (0.01, 0.0, 0.0), (-0.124, 0.0, 0.0),
+                          (0.01, 0.0, 0.0), True, False)  # fmt: skip
+
+    sc = Scenario().with_updates(strategy="paper")
+    m = build_model(sc)
+    for c_raw in (-500.0, -1e-9, np.nan, 80.0, 1e9):
+        d = make_data(sc, m)
+        c_used = _comp(m.arr, d.arr, c_raw)
+        assert 0.0 <= c_used <= sc.compensation.identification.max_damping_Ns_per_m, c_used
+        if c_raw == 80.0:
+            assert c_used == pytest.approx(80.0, rel=1e-3)  # one identifier update may move it
+        elif not c_raw > 0:
+            assert c_used == 0.0
