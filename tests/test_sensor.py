@@ -249,8 +249,6 @@ def test_nonfinite_noise_passes_through_unclamped(bad):
     assert np.array_equal(out[0, 1:], np.zeros(5)), "other channels must stay 0"
 
 
-
-
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf], ids=["nan", "inf", "-inf"])
 def test_nonfinite_input_passes_through_quantisation(bad):
     """With quantisation on, a non-finite value must still reach the loop as a

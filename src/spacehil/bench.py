@@ -544,8 +544,9 @@ class FlopBlock:
 
 #: Per-block estimate of one tick of ``virtual_wall`` with ``paper``, symplectic
 #: Euler, in contact with the passivity controller acting (the costliest common
-#: path). Counted by reading the kernels (as of this writing; the loop is being
-#: optimised, so this is an estimate of the work, not of the instructions).
+#: path). Counted by reading the kernels as of commit 5f7e8eb (the loop is being
+#: optimised: this estimates the work, not the instructions; a division counts 1
+#: whether or not the kernel multiplies by a reciprocal instead).
 #: Building blocks: 3x3 mat-mat 45, mat-vec 15, cross 9, dot 5, quat->mat 30,
 #: quat product 28, quat normalise 12 + 1 sqrt.
 FLOP_TABLE: tuple[FlopBlock, ...] = (
@@ -584,9 +585,9 @@ FLOP_TABLE: tuple[FlopBlock, ...] = (
     ),
     FlopBlock(
         "identifier: Sage-Husa update", "compensation.identification.sage_husa_update",
-        101, 2, True, True,
+        102, 1, True, True,
         "||F|| 5 + sqrt, unit 3, increments 24; predict 2, innovation 4, HPH 9, "
-        "Sage-Husa R 10 + pow, gain 3, state 4, Joseph form 36, count 1",
+        "Sage-Husa R 11 (running b^j), gain 3, state 4, Joseph form 36, count 1",
     ),
     FlopBlock(
         "passivity observer (Eq. 8-9)", "compensation.passivity.passivity_step", 47, 0,

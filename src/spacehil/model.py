@@ -407,7 +407,7 @@ def initial_bodies(sc: Scenario) -> np.ndarray:
     R_sc_tool = rpy_to_mat(*deg(sc.servicer.tool_rpy_deg))
     # servicer attitude: tool axes aligned with the sensor axes at t = 0
     R_N_sc = R_tc_S @ R_sc_tool.T
-    bodies[SERVICER, 6:10] = mat_to_quat.py_func(tuple(R_N_sc.ravel()))
+    bodies[SERVICER, 6:10] = getattr(mat_to_quat, "py_func", mat_to_quat)(tuple(R_N_sc.ravel()))
     r_s = p_N_tip - R_N_sc @ np.asarray(sc.servicer.tool_position_m, dtype=np.float64)
     bodies[SERVICER, 0:3] = r_s
     v_rel_N = R_tc_S @ np.asarray(sc.initial.relative_velocity_mps, dtype=np.float64)

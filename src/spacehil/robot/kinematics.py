@@ -824,6 +824,11 @@ _ZERO_ENTRIES = (
 )
 
 
+def _py(fn):
+    """The plain-Python function behind a kernel (itself when the JIT is off)."""
+    return getattr(fn, "py_func", fn)
+
+
 def check_spherical_wrist_dh(dh) -> np.ndarray:
     """Check that a DH table has the structure :func:`ik_all` solves; return it as float64.
 
@@ -849,7 +854,7 @@ def check_spherical_wrist_dh(dh) -> np.ndarray:
             )
     for i, alpha_exp in enumerate(_EXPECTED_ALPHA):
         alpha = float(arr[i, 1])
-        if abs(wrap_angle.py_func(alpha - alpha_exp)) > 1e-12:  # plain Python at set-up
+        if abs(_py(wrap_angle)(alpha - alpha_exp)) > 1e-12:  # plain Python at set-up
             raise ValueError(
                 f"DH row {i + 1} (joint {i + 1}): alpha = {alpha!r} rad, the closed-form IK of "
                 f"the spherical-wrist arm needs alpha = {alpha_exp!r} rad"
