@@ -653,33 +653,6 @@ def test_base_pose_translates_along_lab_x():
     assert R == R0 and np.allclose(p, (3.5, 1.0, 0.2)), f"base pose {R}, {p}"
 
 
-def test_ik_branch_is_the_same_solution_as_ik_all():
-    """The single-branch, trig-free solver used every tick returns the row of
-    the full solver (to rounding), and its FK round trip holds to 1e-9."""
-    from spacehil.robot.kinematics import ik_branch
-
-    rng = np.random.default_rng(11)
-    out_q = np.zeros((8, 6))
-    ok = np.zeros(8, dtype=np.int64)
-    one = np.zeros(6)
-    compared = 0
-    for _ in range(3000):
-        q = rng.uniform(LIM[:, 0], LIM[:, 1])
-        R, p = fk(DH, q)
-        ik_all(DH, R, p, q, out_q, ok)
-        for b in range(8):
-            got = ik_branch(DH, R, p, q, b, one)
-            assert got == ok[b], f"branch {b}: ik_branch says {got}, ik_all {ok[b]}"
-            if got:
-                diff = np.angle(np.exp(1j * (one - out_q[b])))
-                assert np.abs(diff).max() < 1e-9, f"branch {b} differs by {np.abs(diff).max():.2e}"
-                R2, p2 = fk(DH, one)
-                assert np.linalg.norm(np.array(p2) - np.array(p)) < 1e-9
-                assert rot_angle_between(R2, R) < 1e-9
-                compared += 1
-    assert compared > 10_000
-
-
 def test_fk_point_twist_matches_fk_and_point_velocity():
     from spacehil.robot.kinematics import fk_point_twist
 

@@ -268,14 +268,6 @@ def _twist_cs(alpha):
 
 
 @kernel
-def _rot_dh(alpha, theta):
-    ct = math.cos(theta)
-    st = math.sin(theta)
-    ca, sa = _twist_cs(alpha)
-    return (ct, -st * ca, st * sa, st, ct * ca, -ct * sa, 0.0, sa, ca)
-
-
-@kernel
 def _chain_link(R, o, a, alpha, d, ct, st):
     """``T_0_i = T_0_(i-1) T_(i-1)_i`` for one standard-DH link (Eq. 1-2), sparse.
 
@@ -439,22 +431,12 @@ def fk_point_twist(dh, q, qd, p_ee_point):
 
 # ------------------------------------------------------------------------ IK
 @kernel
-def _write_solution(dh, out_q, out_ok, idx, t1, t2, t3, t4, t5, t6):
-    out_q[idx, 0] = wrap_angle(t1 - dh[0, 3])
-    out_q[idx, 1] = wrap_angle(t2 - dh[1, 3])
-    out_q[idx, 2] = wrap_angle(t3 - dh[2, 3])
-    out_q[idx, 3] = wrap_angle(t4 - dh[3, 3])
-    out_q[idx, 4] = wrap_angle(t5 - dh[4, 3])
-    out_q[idx, 5] = wrap_angle(t6 - dh[5, 3])
-    out_ok[idx] = 1
-
-
-@kernel
 def ik_all(dh, R_base_ee, p_base_ee, q_ref, out_q, out_ok):
     """All closed-form IK solutions of the 6R spherical-wrist arm for a flange pose.
 
     Inverse of Eq. 2 for tables accepted by :func:`check_spherical_wrist_dh` (validate the
-    table once at set-up; this function does not check it).
+    table once at set-up; this function does not check it): :func:`ik_branch` for each of
+    the eight branches.
 
     Parameters
     ----------
@@ -483,102 +465,31 @@ def ik_all(dh, R_base_ee, p_base_ee, q_ref, out_q, out_ok):
     -----
     Real-time safe (no allocation, no exceptions).
     """
-    a1 = dh[0, 0]
-    d1 = dh[0, 2]
-    a2 = dh[1, 0]
-    a3 = dh[2, 0]
-    d4 = dh[3, 2]
-    d6 = dh[5, 2]
-    R = R_base_ee
-    for k in range(8):
-        out_ok[k] = 0
-        for j in range(6):
-            out_q[k, j] = 0.0
-    # wrist centre
-    xw = p_base_ee[0] - d6 * R[2]
-    yw = p_base_ee[1] - d6 * R[5]
-    zw = p_base_ee[2] - d6 * R[8]
-    rho = math.sqrt(xw * xw + yw * yw)
-    if rho < SHOULDER_SINGULARITY_TOL:
-        t1_front = q_ref[0] + dh[0, 3]
-    else:
-        t1_front = math.atan2(yw, xw)
-    L2 = a3 * a3 + d4 * d4
-    L = math.sqrt(L2)
-    beta = math.atan2(d4, a3)
     n = 0
-    for sh in range(2):
-        t1 = t1_front + _PI * sh
-        c1 = math.cos(t1)
-        s1 = math.sin(t1)
-        # wrist centre in the plane of joints 2-3 (frame-1 coordinates; y1 = -z0)
-        X = xw * c1 + yw * s1 - a1
-        Y = d1 - zw
-        K = (X * X + Y * Y - a2 * a2 - L2) / (2.0 * a2)
-        cg = K / L
-        if cg > 1.0 + _REACH_COS_TOL or cg < -1.0 - _REACH_COS_TOL:
-            continue
-        if cg > 1.0:
-            cg = 1.0
-        elif cg < -1.0:
-            cg = -1.0
-        g = math.acos(cg)
-        phi = math.atan2(Y, X)
-        R01 = _rot_dh(dh[0, 1], t1)
-        for el in range(2):
-            # front: up = +g; back: up = -g (module doc)
-            if (el == 0) == (sh == 0):
-                t3 = g - beta
-            else:
-                t3 = -g - beta
-            c3 = math.cos(t3)
-            s3 = math.sin(t3)
-            u = a3 * c3 - d4 * s3
-            v = a3 * s3 + d4 * c3
-            t2 = phi - math.atan2(v, a2 + u)
-            R03 = mat_mul(mat_mul(R01, _rot_dh(dh[1, 1], t2)), _rot_dh(dh[2, 1], t3))
-            M = mat_T_mul(R03, R)  # R_3_6 = Rz(t4) Ry(-t5) Rz(t6)
-            s5 = math.sqrt(M[2] * M[2] + M[5] * M[5])
-            c5 = M[8]
-            if s5 < WRIST_SINGULARITY_TOL:
-                # hold theta4; R' = Rz(-t4) R_3_6 = Ry(-t5) Rz(t6)
-                t4 = q_ref[3] + dh[3, 3]
-                c4 = math.cos(t4)
-                s4 = math.sin(t4)
-                r02 = c4 * M[2] + s4 * M[5]
-                r10 = -s4 * M[0] + c4 * M[3]
-                r11 = -s4 * M[1] + c4 * M[4]
-                t5 = math.atan2(-r02, M[8])
-                t6 = math.atan2(r10, r11)
-                for wr in range(2):
-                    idx = sh + 2 * el + 4 * wr
-                    _write_solution(dh, out_q, out_ok, idx, t1, t2, t3, t4, t5, t6)
-                    n += 1
-            else:
-                # no-flip: sin(t5) > 0
-                t5 = math.atan2(s5, c5)
-                t4 = math.atan2(-M[5], -M[2])
-                t6 = math.atan2(-M[7], M[6])
-                idx = sh + 2 * el
-                _write_solution(dh, out_q, out_ok, idx, t1, t2, t3, t4, t5, t6)
-                # flip: t4 + pi, -t5, t6 + pi
-                idx = sh + 2 * el + 4
-                _write_solution(dh, out_q, out_ok, idx, t1, t2, t3, t4 + _PI, -t5, t6 + _PI)
-                n += 2
+    for b in range(8):
+        ok = ik_branch(dh, R_base_ee, p_base_ee, q_ref, b, out_q[b])
+        out_ok[b] = ok
+        if ok == 0:
+            for j in range(6):
+                out_q[b, j] = 0.0
+        n += ok
     return n
 
 
 @kernel
 def ik_branch(dh, R_base_ee, p_base_ee, q_ref, branch, out):
-    """The closed-form IK solution of one branch (see :func:`ik_all`), or none.
+    """The closed-form IK solution of one branch, or none (inverse of Eq. 2).
 
-    The solution of row ``branch`` of :func:`ik_all` (bit 0 shoulder, bit 1
-    elbow, bit 2 wrist; the same to rounding), computed for that branch only
-    and without trigonometric calls other than the six ``atan2`` that give the
-    joint angles: the cosines and sines the chain needs follow from the
-    geometry (``cos t1 = x_w / rho``, ``cos g`` from the law of cosines,
-    angle sums by the addition theorems). Writes ``out`` (6,) and returns 1,
-    or returns 0 if the branch has no solution. Real-time safe.
+    Branch index (bit 0 shoulder, bit 1 elbow, bit 2 wrist; module doc).
+    Wrist centre ``p - d6 z6``; shoulder angle from its azimuth; elbow by the
+    law of cosines with the elbow offset ``a3``; wrist from ``R_3_6`` with
+    flip/no-flip; at the wrist singularity ``theta4 = q_ref[3]``, at the
+    shoulder singularity ``theta1 = q_ref[0]``. No trigonometric calls other
+    than the six ``atan2`` that give the joint angles: the cosines and sines
+    the chain needs follow from the geometry (``cos t1 = x_w / rho``,
+    ``cos g`` from the law of cosines, angle sums by the addition theorems).
+    Writes ``out`` (6,) and returns 1, or returns 0 if the branch has no
+    solution. Real-time safe.
     """
     sh = branch & 1
     el = (branch >> 1) & 1
