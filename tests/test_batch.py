@@ -43,7 +43,11 @@ def test_batch_reports_a_fault_without_stopping():
     base = spacehil.load_scenario(SCENARIOS / "virtual_wall.toml")
     bad = base.with_updates(
         duration_s=20.0,
-        **{"initial.relative_velocity_mps": [0.0, 0.0, 0.4], "safety.max_speed_mps": 5.0},
+        **{
+            "initial.relative_velocity_mps": [0.0, 0.0, 0.4],
+            "safety.max_speed_mps": 5.0,
+            "contact.gap_m": 1.0,
+        },
     )
     good = base.with_updates(duration_s=2.0)
     out = run_batch([bad, good], workers=1)

@@ -191,3 +191,15 @@ def test_no_truth(tmp_path):
     assert not any(c.startswith("truth_") for c in cols), "--no-truth: no truth_* columns"
     assert "CoV" in result.stdout, "the table is printed without the truth"
     assert not list(out.glob("*.png")), "--no-plots: no PNG"
+
+
+def test_units_of_identification_columns():
+    from spacehil.results import unit_of
+
+    assert unit_of("k_hat_N_per_m") == "N/m"
+    assert unit_of("c_hat_Ns_per_m") == "N s/m"
+    assert unit_of("pc_damping_Ns_per_m") == "N s/m"
+    assert unit_of("des_x_m") == "m"
+    assert unit_of("mea_Mz_Nm") == "N m"
+    assert unit_of("mea_Fx_N") == "N"
+    assert unit_of("in_contact") == "1"

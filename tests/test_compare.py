@@ -238,13 +238,15 @@ def test_sweep_figures(sweep_compare):
 
 
 def test_real_run_fault_does_not_abort(tmp_path):
-    """A rail too short for the motion: every run faults mid-way (RunFault with a
-    partial result); the comparison still saves them, and figures are made."""
+    """A rail too short for the motion: once the reach leaves the comfort band
+    (after 0.3 m) the rail must follow and runs out of travel, so every run
+    faults mid-way (RunFault with a partial result); the comparison still
+    saves them, and figures are made."""
     out = tmp_path / "fault"
     result = _invoke(
         "compare", VW, "--out", out, "--strategies", "none,paper", "--no-run-plots",
-        "--set", "duration_s=3.0", "--set", "contact.gap_m=0.5",
-        "--set", "initial.relative_velocity_mps=[0.1, 0.0, 0.0]", "--set", "rail.length_m=4.9",
+        "--set", "duration_s=6.0", "--set", "contact.gap_m=1.6",
+        "--set", "initial.relative_velocity_mps=[0.1, 0.0, 0.0]", "--set", "rail.length_m=5.2",
     )  # fmt: skip
     assert result.exit_code == 0, f"exit code {result.exit_code}: {result.output}"
     m = load_manifest(out)
@@ -252,7 +254,7 @@ def test_real_run_fault_does_not_abort(tmp_path):
         info = m["points"][0]["runs"][name]
         assert info["status"] == "fault", info
         assert "rail" in info["message"], info
-        assert 0.0 < info["duration_s"] < 3.0, "the partial run stops before the end"
+        assert 3.0 < info["duration_s"] < 6.0, "the partial run stops before the end"
         s = json.loads((out / name / "summary.json").read_text())
         assert s["stopped_early"] and "rail" in s["fault"]
     assert "RunFault" in result.stdout and "FAULT" in result.stdout

@@ -290,11 +290,13 @@ def _pc(st_, F, v, c=0.0, contact=True, started=False, split=False, F_max=20.0):
 
 def test_controller_zero_velocity_and_nan_give_no_force():
     st_ = np.zeros(PO_STATE_SIZE)
-    # make a deficit: restitution with energy out of the port
-    _pc(st_, (100, 0, 0), (-0.02, 0, 0), started=True)
-    assert st_[PO_E_OBS] < 0.0 or st_[PO_DEFICIT] >= 0.0
+    # a deficit: restitution, energy out of the port; the controller removes it
+    Fa = _pc(st_, (100, 0, 0), (-0.02, 0, 0), started=True)
+    assert st_[PO_E_OBS] < 0.0 and Fa[0] < 0.0, "restitution must leave a deficit to remove"
+    # at zero velocity there is nothing to dissipate and no force is applied
     Fa = _pc(st_, (100, 0, 0), (0, 0, 0))
-    assert np.all(np.isfinite(Fa))
+    assert Fa == (0.0, 0.0, 0.0)
+    assert np.all(np.isfinite(st_))
     state_before = st_.copy()
     Fa = _pc(st_, (np.nan, 0, 0), (0.01, 0, 0))
     assert Fa == (0.0, 0.0, 0.0)

@@ -205,3 +205,25 @@ def test_kinetic_energy_and_sensor_pose():
 def test_check_inertia_rejects(I, reason):
     with pytest.raises(ValueError, match=reason):
         check_inertia(I, "servicer.inertia_kg_m2")
+
+
+def test_torque_free_asymmetric_body_symplectic():
+    """The loop's integrator on torque-free asymmetric rotation: the spatial
+    angular momentum is kept to rounding (it is exact by construction), the
+    kinetic energy to O(dt) and bounded, and the state converges to the
+    solve_ivp reference at first order."""
+    I = np.diag([10.0, 20.0, 30.0])
+    w0 = np.array([0.3, 0.05, 0.4])
+    T = 20.0
+    ref = _euler_reference(I, w0, T)
+    errs = []
+    for dt in (2e-3, 1e-3):
+        x = _torque_free(I, w0, T, dt=dt, integrator=SYMPLECTIC_EULER)
+        w = x[10:13]
+        R = mat_to_array(quat_to_mat(tuple(x[6:10])))
+        L0 = I @ w0
+        assert np.linalg.norm(R @ I @ w - L0) / np.linalg.norm(L0) < 1e-12, "spatial L"
+        E0, E1 = 0.5 * w0 @ I @ w0, 0.5 * w @ I @ w
+        assert abs(E1 - E0) / E0 < 1e-2, f"energy drift {abs(E1 - E0) / E0:.2e}"
+        errs.append(np.max(np.abs(w - ref[4:7])))
+    assert errs[1] < errs[0] / 1.6, f"not first order: {errs}"

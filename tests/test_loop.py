@@ -44,10 +44,12 @@ def test_uncompensated_loop_diverges_while_truth_decays(virtual_wall_none):
     assert all(b < a for a, b in zip(truth, truth[1:], strict=False)), truth
     cof = [c["cof"] for c in virtual_wall_none.summary["collisions"]]
     assert cof[1] > 1.0 and cof[3] > cof[1], cof
-    # the loop made energy: the port energy goes negative, the kinetic energy grows
+    # the loop made energy: between collisions the port energy is negative (the
+    # contact gave back more than it took), and the kinetic energy grows
     s = virtual_wall_none.series
-    assert s["E_port_J"][-1] < 0.0
-    assert s["kinetic_energy_J"][-1] > 2.0 * s["kinetic_energy_J"][0]
+    free = s["in_contact"] < 0.5
+    assert np.min(s["E_port_J"][free]) < -10.0 * s["kinetic_energy_J"][0]
+    assert np.max(s["kinetic_energy_J"][free]) > 2.0 * s["kinetic_energy_J"][0]
 
 
 def test_zero_delay_loop_renders_the_ground_truth():
@@ -115,7 +117,11 @@ def test_unreachable_pose_stops_the_run_with_everything_computed_so_far():
             SCENARIOS / "virtual_wall.toml",
             duration_s=20.0,
             truth=False,
-            **{"initial.relative_velocity_mps": [0.0, 0.0, 0.4], "safety.max_speed_mps": 5.0},
+            **{
+                "initial.relative_velocity_mps": [0.0, 0.0, 0.4],
+                "safety.max_speed_mps": 5.0,
+                "contact.gap_m": 1.0,  # no contact on the way up
+            },
         )
     err = exc.value
     assert "IK" in str(err) or "joint limit" in str(err)
@@ -200,3 +206,30 @@ def test_streamed_runs_give_the_same_summary_and_series(tmp_path, monkeypatch):
         table.column("k_hat_N_per_m").to_numpy(), mem.series["k_hat_N_per_m"]
     )
     assert table.schema.metadata[b"spacehil.units"]
+
+
+@pytest.mark.parametrize("ticks", [1, 4, 12])
+def test_robot_transport_delay_is_exactly_d_ticks(ticks):
+    """With a transport delay of d ticks and no servo lag, the robot's joints at
+    tick k are the command computed at tick k - 1 - d."""
+    kw = {
+        **ZERO_DELAY,
+        "robot.transport_delay_s": ticks * 1e-3,
+        "rail.transport_delay_s": ticks * 1e-3,
+    }
+    res = spacehil.run(SCENARIOS / "virtual_wall.toml", duration_s=1.0, truth=False, **kw)
+    s = res.series
+    d = ticks + 1
+    for j in range(1, 7):
+        np.testing.assert_allclose(
+            s[f"q{j}_rad"][d:], s[f"q{j}_cmd_rad"][:-d], rtol=0, atol=1e-12, err_msg=f"joint {j}"
+        )
+
+
+def test_delays_must_be_whole_ticks():
+    with pytest.raises(
+        spacehil.ConfigError, match="robot.transport_delay_s must be a whole number"
+    ):
+        spacehil.load_scenario(
+            SCENARIOS / "virtual_wall.toml", **{"robot.transport_delay_s": 0.0045}
+        )

@@ -113,19 +113,23 @@ def test_zero_delay_zero_noise_renders_the_first_rebound(strategy):
 
 
 @given(
-    delay=st.floats(0.0, 0.1),
+    delay_ticks=st.integers(0, 100),
+    sensor_delay_ticks=st.integers(0, 5),
     stiffness=st.floats(30_000.0, 150_000.0),
     noise=st.floats(0.0, 2.0),
 )
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-def test_observer_invariant_in_closed_loop(delay, stiffness, noise):
+def test_observer_invariant_in_closed_loop(delay_ticks, sensor_delay_ticks, stiffness, noise):
     """In every tick of a closed-loop run with random delay (0-100 ms),
-    stiffness and noise: after the controller acts the observer is >= -1e-9 J
+    stiffness, noise and sensor transport delay (0-5 ms): after the controller
+    acts the observer is >= -1e-9 J
     unless the controller is at its bound, and then the deficit does not grow
     (for tdpa: by no more than the interval correction, energy the last step
     already exchanged). And the loop stays passive: no rebound gains energy."""
+    delay = delay_ticks * 1e-3
     kw = {
         "robot.transport_delay_s": delay,
+        "sensor.transport_delay_s": sensor_delay_ticks * 1e-3,
         "contact.stiffness_N_per_m": stiffness,
         "sensor.noise_force_N": noise,
     }
@@ -151,3 +155,40 @@ def test_observer_invariant_in_closed_loop(delay, stiffness, noise):
             assert np.all(D[idx] >= D[idx - 1] + allowance - 1e-9), f"{strategy}: deficit grew"
         covs = _covs(res)
         assert all(c <= 1.02 for c in covs), f"{strategy} at {delay * 1e3:.0f} ms: {covs}"
+
+
+def test_identification_survives_a_sensor_transport_delay():
+    """A sensor that reports late (transport delay) must not bias the damping:
+    the identifier replicates the delay on the kinematics (a delay of d between
+    force and kinematics would bias c by -k d: -140 N s/m at 2 ms)."""
+    for ticks in (2, 5):
+        res = spacehil.run(
+            SCENARIOS / "virtual_wall.toml",
+            "paper",
+            truth=False,
+            **{"sensor.transport_delay_s": ticks * 1e-3},
+        )
+        ident = res.summary["identification"]
+        assert ident["stiffness_mean_N_per_m"] == pytest.approx(70_000.0, rel=0.02)
+        assert 40.0 <= ident["damping_mean_Ns_per_m"] <= 120.0, ident["damping_mean_Ns_per_m"]
+        assert ident["negative_damping_fraction"] < 0.05
+        covs = _covs(res)
+        assert all(b < a for a, b in zip(covs, covs[1:], strict=False)), covs
+
+
+def test_paper_observer_leak_without_damping_is_small_and_documented():
+    """Eq. 8-9 as written are not exactly passive: with the identified damping
+    forced to 0 the elastic observer lets the loop gain a little energy every
+    collision (the Eq. 9 split removes most, not all, of the sampling bias;
+    docs/design.md). Bound the leak so that a regression shows: over 8
+    collisions at the default delays the rebound gains less than 4 %."""
+    res = spacehil.run(
+        SCENARIOS / "virtual_wall.toml",
+        "paper",
+        truth=False,
+        **{"compensation.identification.max_damping_Ns_per_m": 1e-9},
+    )
+    covs = _covs(res)
+    assert len(covs) >= 8
+    assert np.all(res.series["c_used_Ns_per_m"] <= 1e-9)
+    assert 1.0 < covs[7] < 1.04, covs

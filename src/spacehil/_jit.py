@@ -27,7 +27,7 @@ _OPTIONS = dict(cache=True, error_model="numpy", nogil=True)
 
 
 def kernel(fn=None, **options):
-    """Compile ``fn`` as a spacehil kernel (``@kernel`` or ``@kernel``)."""
+    """Compile ``fn`` as a spacehil kernel (``@kernel``, or ``@kernel(**numba_options)``)."""
     opts = {**_OPTIONS, **options}
     if fn is None:
         return njit(**opts)

@@ -281,7 +281,23 @@ class IdentificationConfig(_Model):
 
     method: Literal["sage_husa", "rls"] = "sage_husa"
     increment_ticks: Annotated[int, Field(ge=1, le=MAX_INCREMENT_TICKS)] = 20
-    forgetting_factor: Annotated[float, Field(ge=0.9, lt=1.0)] = 0.98
+    forgetting_factor: Annotated[float, Field(ge=0.95, le=0.995)] = Field(
+        0.98, description="Sage-Husa forgetting factor b of the adaptive noise (SPEC: 0.95-0.995)"
+    )
+    rls_forgetting_factor: Annotated[float, Field(gt=0.9, le=1.0)] = Field(
+        0.999, description="lambda of the recursive least squares (method = 'rls')"
+    )
+    sensor_time_constant_s: NonNegFloat | None = Field(
+        None,
+        description="the sensor lag the identifier replicates on the kinematics "
+        "(default: sensor.time_constant_s; independent of the lead's, so that switching "
+        "the lead off does not bias the identification)",
+    )
+    sensor_delay_s: NonNegFloat | None = Field(
+        None,
+        description="the sensor transport delay the identifier replicates on the kinematics "
+        "(default: sensor.transport_delay_s)",
+    )
     initial_stiffness_N_per_m: NonNegFloat = 50_000.0
     initial_damping_Ns_per_m: Finite = 0.0
     initial_stiffness_std_N_per_m: PosFloat = 50_000.0
@@ -412,6 +428,11 @@ class Scenario(_Model):
             ("sensor.transport_delay_s", self.sensor.transport_delay_s),
         ):
             ticks = round(delay / self.sample_time_s)
+            if abs(delay / self.sample_time_s - ticks) > 1e-6:
+                raise ValueError(
+                    f"{field} must be a whole number of ticks (time is an integer tick), "
+                    f"got {delay:g} s at sample_time_s = {self.sample_time_s:g} s"
+                )
             if ticks > MAX_DELAY_TICKS:
                 raise ValueError(
                     f"{field} must be at most {MAX_DELAY_TICKS} ticks "

@@ -31,8 +31,8 @@ the sensor origin. The target receives it; the servicer receives the opposite
 wrench. Both are applied as the same wrench about the same point, so the
 system's linear and angular momentum are conserved by construction.
 
-Integrators (one step of ``dt`` with the wrench held constant in N over the
-step, as a sampled controller applies it):
+Integrators (one step of ``dt`` with the sampled wrench held constant over
+the step, in the sensor frame, as a sampled controller applies it):
 
 * ``SYMPLECTIC_EULER`` (0): ``v' = v + F/m dt``, ``r' = r + v' dt``; the
   rotation in momentum form, ``Pi = I omega + tau_B dt``,

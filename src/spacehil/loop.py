@@ -63,6 +63,7 @@ from .model import (
     I_IN_CONTACT,
     I_LIMITED_AXIS_TICKS,
     I_RAIL_FAULTS,
+    I_RAIL_PLACED,
     I_REL_VALID,
     I_SENSOR_FAULTS,
     I_SENSOR_HEAD,
@@ -78,7 +79,7 @@ from .robot.kinematics import (
     nearest_in_limits,
     select_solution,
 )
-from .robot.rail import rail_command
+from .robot.rail import rail_command, rail_initial
 from .sensor import sensor_measure
 
 __all__ = [
@@ -253,9 +254,16 @@ def command_from_pose(m, d, R_S_tool, p_S_tool):
     # wrist centre = flange - d6 z6 (z6 = third column of R_lab_ee)
     d6 = m.dh[5, 2]
     x_wc = p_lab_ee[0] - d6 * R_lab_ee[2]
-    s_cmd, rail_status = rail_command(
-        x_wc - m.p_lab_mount[0], d.q_cmd[6], m.rail_comfort, m.rail_band, m.rail_min, m.rail_max
-    )
+    if d.ints[I_RAIL_PLACED] == 0:  # first command: the wrist centre mid-band
+        s_cmd, rail_status = rail_initial(
+            x_wc - m.p_lab_mount[0], m.rail_comfort, m.rail_min, m.rail_max
+        )
+        d.ints[I_RAIL_PLACED] = 1
+    else:
+        s_cmd, rail_status = rail_command(
+            x_wc - m.p_lab_mount[0], d.q_cmd[6], m.rail_comfort, m.rail_band, m.rail_min,
+            m.rail_max,
+        )  # fmt: skip
     if rail_status != 0:
         d.ints[I_RAIL_FAULTS] += 1
         return STATUS_RAIL_TRAVEL

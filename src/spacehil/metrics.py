@@ -58,6 +58,12 @@ def contact_intervals(in_contact: np.ndarray) -> list[tuple[int, int]]:
     return out
 
 
+def _finite_max(x: np.ndarray) -> float:
+    x = np.asarray(x)
+    ok = np.isfinite(x)
+    return float(x[ok].max()) if ok.any() else -np.inf
+
+
 class CollisionTracker:
     """Collisions of a run, fed chunk by chunk (the definitions of the module docstring).
 
@@ -142,20 +148,16 @@ class CollisionTracker:
         self._n += n
 
     def _peaks(self, fmag, ftrue, a, b):
+        """Running peaks; a non-finite sample (a sensor fault) is skipped, not propagated."""
         if b > a:
             o = self._open
-            o["peak_force_N"] = max(o["peak_force_N"], float(fmag[a:b].max()))
+            o["peak_force_N"] = max(o["peak_force_N"], _finite_max(fmag[a:b]))
             if ftrue is not None:
-                o["peak_true_force_N"] = max(o["peak_true_force_N"], float(np.max(ftrue[a:b])))
+                o["peak_true_force_N"] = max(o["peak_true_force_N"], _finite_max(ftrue[a:b]))
 
     def records(self) -> list[dict]:
         """The finished collisions (an open one is not reported), with CoV and CoF."""
-        recs = [dict(r) for r in self._records]
-        for r in recs:
-            r.setdefault("peak_true_force_N", None)
-            if r["peak_true_force_N"] is None:
-                del r["peak_true_force_N"]
-        return _add_coefficients(recs, self.v0_mps)
+        return _add_coefficients([dict(r) for r in self._records], self.v0_mps)
 
 
 def find_collisions(

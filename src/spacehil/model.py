@@ -39,6 +39,7 @@ from .compensation.passivity import PO_STATE_SIZE
 from .config import MAX_DELAY_TICKS, MAX_INCREMENT_TICKS, Scenario, deg
 from .contact import two_faces
 from .dynamics import SERVICER, TARGET
+from .errors import ConfigError
 from .math3d import mat_to_quat, rpy_to_mat
 from .robot.kinematics import (
     KR_QUANTEC_R2700_DH,
@@ -67,6 +68,7 @@ __all__ = [
     "I_RAIL_FAULTS",
     "I_BRANCH",
     "I_REL_VALID",
+    "I_RAIL_PLACED",
     "F_E_PORT",
     "F_E_PORT_ACT",
 ]
@@ -132,6 +134,7 @@ MODEL_DTYPE = np.dtype(
         ("id_lag", F8, (2,)),
         ("id_ip", F8, (9,)),
         ("id_len", I8),  # ring length of the identifier (increment + 1)
+        ("id_delay_len", I8),  # ring length of its replica sensor delay (delay + 1)
         ("id_X0", F8, (2,)),
         ("id_P0", F8, (2,)),
         ("id_Q", F8, (2,)),
@@ -169,10 +172,11 @@ DATA_DTYPE = np.dtype(
         ("id_P", F8, (2, 2)),  # its covariance
         ("id_s", F8, (ID_STATE_SIZE,)),  # identifier scalars (identification.ID_*)
         ("id_zi", F8, (6, 2)),  # replica sensor-lag states of p, v
+        ("id_dbuf", F8, (MAX_DELAY_TICKS + 1, 6)),  # replica sensor delay of p, v
         ("id_buf", F8, (MAX_INCREMENT_TICKS + 1, 9)),  # ring of F_mea and lagged p, v
         ("po", F8, (PO_STATE_SIZE,)),  # observer/controller state (passivity.PO_*)
         ("rel", F8, (18,)),  # relative tool state R (9), p, v, omega (sensor frame)
-        ("ints", I8, (10,)),  # counters, I_* indices
+        ("ints", I8, (11,)),  # counters, I_* indices
         ("floats", F8, (2,)),  # accumulators, F_* indices
     ],
     align=True,
@@ -241,7 +245,8 @@ I_STATUS = 6
 I_RAIL_FAULTS = 7
 I_BRANCH = 8  # IK branch of the last command (-1: unknown)
 I_REL_VALID = 9  # 1 if Data.rel holds the current relative tool state
-N_INTS = 10
+I_RAIL_PLACED = 10  # 1 once the rail was placed (first command: mid-band)
+N_INTS = 11
 # indices into Data.floats
 F_E_PORT = 0
 F_E_PORT_ACT = 1
@@ -265,9 +270,21 @@ def _compensation_params(sc: Scenario) -> dict:
     if tau_m is None:
         tau_m = sc.sensor.time_constant_s
     idc = cc.identification
-    # five time constants of the replica lag
-    settle_ticks = math.ceil(5.0 * tau_m / dt)
-    b = idc.forgetting_factor
+    tau_id = idc.sensor_time_constant_s
+    if tau_id is None:
+        tau_id = sc.sensor.time_constant_s
+    delay_id = idc.sensor_delay_s
+    if delay_id is None:
+        delay_id = sc.sensor.transport_delay_s
+    delay_id_ticks = int(round(delay_id / dt))
+    if delay_id_ticks > MAX_DELAY_TICKS:
+        raise ConfigError(
+            f"compensation.identification.sensor_delay_s must be at most {MAX_DELAY_TICKS} "
+            f"ticks, got {delay_id:g} s"
+        )
+    # five time constants of the replica lag, plus its delay
+    settle_ticks = math.ceil(5.0 * tau_id / dt) + delay_id_ticks
+    b = idc.forgetting_factor if idc.method == "sage_husa" else idc.rls_forgetting_factor
     ip = np.array(
         [
             {"sage_husa": SAGE_HUSA, "rls": RLS}[idc.method],
@@ -290,7 +307,8 @@ def _compensation_params(sc: Scenario) -> dict:
         comp_gate=int(st.name != "none" and cc.zero_wrench_out_of_contact),
         lead_gain=float(tau_m / dt),
         lead_beta=float(lag_coefficient(cc.lead.lowpass_time_constant_s, dt)),
-        id_lag=np.array(foh_lag_coefficients(tau_m, dt)),
+        id_lag=np.array(foh_lag_coefficients(tau_id, dt)),
+        id_delay_len=delay_id_ticks + 1,
         id_ip=ip,
         id_len=idc.increment_ticks + 1,
         id_X0=np.array([idc.initial_stiffness_N_per_m, idc.initial_damping_Ns_per_m]),
@@ -464,9 +482,10 @@ def make_data(sc: Scenario, m: Model) -> Data:
         id_P=np.diag(m.id_P0),
         id_s=_id_state(sc),
         id_zi=z((6, 2)),
+        id_dbuf=z((MAX_DELAY_TICKS + 1, 6)),
         id_buf=z((MAX_INCREMENT_TICKS + 1, 9)),
         po=z(PO_STATE_SIZE),
         rel=z(18),
-        ints=np.array([0] * I_BRANCH + [-1, 0], dtype=np.int64),
+        ints=np.array([0] * I_BRANCH + [-1, 0, 0], dtype=np.int64),
         floats=z(N_FLOATS),
     )

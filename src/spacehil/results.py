@@ -43,20 +43,25 @@ TRUTH_COLUMNS = (
 )
 
 _UNITS = {
-    "_m": "m",
+    "_Ns_per_m": "N s/m",
+    "_N_per_m": "N/m",
     "_mps": "m/s",
     "_radps": "rad/s",
     "_rad": "rad",
-    "_N": "N",
     "_Nm": "N m",
+    "_N": "N",
     "_J": "J",
+    "_m": "m",
     "_s": "s",
 }
 
 
 def unit_of(column: str) -> str:
-    """Unit of a column from its name suffix (``"1"`` for dimensionless)."""
-    for suffix, unit in _UNITS.items():
+    """Unit of a column from its name suffix (``"1"`` for dimensionless).
+
+    The longest matching suffix wins (``k_hat_N_per_m`` is N/m, not m).
+    """
+    for suffix, unit in sorted(_UNITS.items(), key=lambda kv: -len(kv[0])):
         if column.endswith(suffix):
             return unit
     return "1"

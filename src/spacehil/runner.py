@@ -84,8 +84,9 @@ class RunResult:
 
 
 def preroll_ticks(sc: Scenario) -> int:
-    """Length of the pre-roll: a 0.2 s velocity ramp, then at least 0.2 s (and
-    the delays plus 30 servo time constants) of steady following."""
+    """Length of the pre-roll [ticks]: twice the settling time, which is the
+    delays plus 30 servo time constants and at least 0.2 s: the first half
+    ramps the velocity up, the second half is steady following."""
     dt = sc.sample_time_s
     lag = max(sc.robot.servo_time_constant_s, sc.rail.time_constant_s)
     delay = max(sc.robot.transport_delay_s, sc.rail.transport_delay_s)
@@ -257,8 +258,10 @@ class _EnergyEnds:
 
     def __init__(self):
         self.ke0 = self.ke1 = self.e1 = None
+        self.n_rows = 0  # rows seen (the last one is the final energies' tick)
 
     def update(self, chunk: np.ndarray) -> None:
+        self.n_rows += len(chunk)
         if len(chunk):
             if self.ke0 is None:
                 self.ke0 = float(chunk[0, _C["kinetic_energy_J"]])
@@ -368,8 +371,8 @@ def summarize(sc, tracker, ends, tr, d, fault: int, done: int, loop_wall: float)
             "kinetic_energy_initial_J": ends.ke0,
             "kinetic_energy_final_J": ends.ke1,
             "truth_kinetic_energy_final_J": (
-                float(tr.kinetic_energy_J[min(done, len(tr.kinetic_energy_J)) - 1])
-                if tr is not None and done > 0
+                float(tr.kinetic_energy_J[min(ends.n_rows, len(tr.kinetic_energy_J)) - 1])
+                if tr is not None and ends.n_rows > 0
                 else None
             ),
         }

@@ -205,6 +205,11 @@ def simulate_truth(
                 face = -1
         else:
             break
+    if t < duration_s - 1e-9:
+        raise RuntimeError(
+            f"ground truth stopped at t = {t:.6g} s of {duration_s:g} s after {guard} contact "
+            "segments (the contact chatters: check the contact parameters)"
+        )
 
     # sample at the ticks, segment by segment (OdeSolution takes arrays)
     t_eval = np.asarray(t_eval, dtype=np.float64)

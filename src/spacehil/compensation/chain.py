@@ -56,6 +56,8 @@ def compensate(m, d, p_act, v_act, p_des, v_des, in_contact, contact_started):
             m.id_P0,
             m.id_Q,
             m.id_len,
+            d.id_dbuf,
+            m.id_delay_len,
         )
         c = d.id_X[1]
         if c > m.id_c_max:

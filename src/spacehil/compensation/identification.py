@@ -11,8 +11,8 @@ is made robust, in these documented ways:
 
 * **Same lag on both sides.** The regression uses the *measured* force
   ``F_mea`` and passes the contact-point position and velocity through a
-  replica of the sensor's first-order lag (the ``tau_m`` of Eq. 10,
-  first-order-hold exact). Eq. 21 is linear, so it holds between the lagged
+  replica of the sensor's first-order lag (first-order-hold exact) and of
+  its transport delay. Eq. 21 is linear, so it holds between the lagged
   signals, with no lag between force and kinematics and none of the noise
   that the phase lead of Eq. 10 amplifies (3.6x at ``tau_m = 2 T``). A lag
   ``delta`` left between force and kinematics would bias the damping by
@@ -83,7 +83,9 @@ ID_HEAD = 3  # ring-buffer head
 ID_UPDATED = 4  # 1 if this tick updated the estimate
 ID_PRIMED = 5  # 1 once the filters were initialised on the first sample
 ID_BPOW = 6  # b^j of the Sage-Husa weights (0 or 1 before the first update)
-ID_STATE_SIZE = 7
+ID_DHEAD = 7  # head of the replica sensor-delay ring
+ID_DFILL = 8  # samples in it so far
+ID_STATE_SIZE = 9
 
 
 @kernel
@@ -192,8 +194,9 @@ def _reset_estimate(X, P, X0, P0):
 
 @kernel
 def identify_step(
-    F_mea, p, v, in_contact, contact_started, X, P, s, zi, buf, lag, ip, X0, P0, Q, n_buf=-1
-):
+    F_mea, p, v, in_contact, contact_started, X, P, s, zi, buf, lag, ip, X0, P0, Q, n_buf=-1,
+    dbuf=None, n_dbuf=1,
+):  # fmt: skip
     """One tick of the identifier (Eq. 16-22, with the robustness of the module docstring).
 
     Parameters
@@ -220,6 +223,10 @@ def identify_step(
         Initial estimate, initial variances, process noise variances.
     n_buf : int, optional
         Ring length ``n + 1``; default the buffer's first dimension.
+    dbuf, n_dbuf : (>= n_dbuf, 6) array and int, optional
+        Delay line of the lagged kinematics, length ``d_s + 1`` for a sensor
+        transport delay of ``d_s`` ticks: the force arrives ``d_s`` ticks late,
+        so the kinematics are made to arrive as late (default: no delay).
 
     Returns
     -------
@@ -232,7 +239,10 @@ def identify_step(
     s[ID_UPDATED] = 0.0
     for j in range(3):
         if not (math.isfinite(F_mea[j]) and math.isfinite(p[j]) and math.isfinite(v[j])):
-            return False  # a non-finite sample never enters the filter's state
+            # a non-finite sample never enters the filter's state; the window
+            # restarts so that no increment spans the gap
+            s[ID_WINDOW] = 0.0
+            return False
     x6 = (p[0], p[1], p[2], v[0], v[1], v[2])
     if s[ID_PRIMED] == 0.0:  # start the replica lag in steady state
         for j in range(6):
@@ -246,8 +256,24 @@ def identify_step(
     buf[head, 0] = F_mea[0]
     buf[head, 1] = F_mea[1]
     buf[head, 2] = F_mea[2]
-    for j in range(6):
-        buf[head, 3 + j] = lag_replica_step(x6[j], zi, j, lag[0], lag[1])
+    if dbuf is None or n_dbuf <= 1:
+        for j in range(6):
+            buf[head, 3 + j] = lag_replica_step(x6[j], zi, j, lag[0], lag[1])
+    else:  # replica of the sensor's transport delay: a ring of n_dbuf samples
+        dh = int(s[ID_DHEAD]) + 1
+        if dh >= n_dbuf:
+            dh = 0
+        old = dh + 1
+        if old >= n_dbuf:
+            old = 0
+        for j in range(6):
+            dbuf[dh, j] = lag_replica_step(x6[j], zi, j, lag[0], lag[1])
+        if s[ID_DFILL] < n_dbuf - 1:  # the first d_s ticks of a run: no history yet
+            s[ID_DFILL] += 1.0
+            old = dh
+        for j in range(6):
+            buf[head, 3 + j] = dbuf[old, j]
+        s[ID_DHEAD] = dh
     s[ID_HEAD] = head
     if contact_started:
         s[ID_WINDOW] = 0.0

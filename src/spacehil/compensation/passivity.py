@@ -24,10 +24,10 @@ velocity, not at the sampled ``v_des(k-1)``: without the correction the
 sampled observer over-counts the energy the contact absorbed by
 ``F^T Lambda^-1 F T^2 / 2`` per tick (2.5 % of the impact energy per
 collision on the virtual wall), and the controller lets the loop give that
-back, collision after collision. The paper's Eq. 9 split compensates the
-same effect its own way (for a harmonic contact the shift to ``F_s(k-1)``
-during compression removes exactly this amount), so ``paper`` uses Eq. 8 as
-written.
+back, collision after collision. The paper's Eq. 9 split compensates most
+of the same effect its own way (to first order, for a harmonic contact, the
+shift to ``F_s(k-1)`` during compression removes about this amount; a small
+leak remains, see docs/design.md), so ``paper`` uses Eq. 8 as written.
 
 Controller (Eq. 11-13). When ``E_obs < 0`` the deficit is split over the
 axes by the force (Eq. 11), ``E_i = E_obs |F_s,i| / ||F_s||``, and Eq. 12-13
@@ -39,8 +39,10 @@ open):
   dissipation is possible without motion) and carries a real share of the
   force (``|F_s,i| / ||F_s|| >= share_min``, default 0.1: a share made of
   sensor noise on an axis that barely moves would ask for a huge force);
-  the shares of the others go to the taking part (weights renormalised to
-  sum to at least 1), so the whole deficit is still removed;
+  the shares of the others go to the taking part (weights renormalised if
+  they sum to less than 1), so at least the whole deficit is removed (Eq.
+  11's shares sum to ``||F||_1 / ||F||_2 >= 1``: for an oblique force the
+  paper's controller removes more than the deficit, up to sqrt(3) times);
 * the force is bounded: ``||F_a|| <= B = max(max_force_N, ratio ||F_ek||)``
   with ``ratio >= 1``. If no axis takes part, or the per-axis force exceeds
   ``B``, the controller falls back to a damper along the elastic force's
