@@ -106,24 +106,34 @@ def run(
     ] = None,
 ) -> None:
     """Run the HIL loop and the ground truth on SCENARIO; print and save the results."""
+    from .plots import PlotProcess
     from .runner import run as run_scenario
 
+    plotter = PlotProcess() if plots else None  # imports matplotlib while we simulate
     try:
-        updates = _parse_sets(set_)
-        res = run_scenario(scenario, strategy, truth=truth, quiet=False, **updates)
-        fault = None
-    except ConfigError as exc:
-        err_console.print(f"[red]ConfigError:[/red] {exc}")
-        raise typer.Exit(2) from None
-    except RunFault as exc:
-        if exc.partial is None:
-            err_console.print(f"[red]RunFault:[/red] {exc}")
-            raise typer.Exit(3) from None
-        res, fault = exc.partial, exc
-    sc = res.scenario
-    out_dir = out or Path("out") / f"{sc.name}_{sc.strategy}"
-    res.save(out_dir, plots=plots)
-    print_collision_table(res.summary)
+        try:
+            updates = _parse_sets(set_)
+            res = run_scenario(scenario, strategy, truth=truth, quiet=False, **updates)
+            fault = None
+        except ConfigError as exc:
+            err_console.print(f"[red]ConfigError:[/red] {exc}")
+            raise typer.Exit(2) from None
+        except RunFault as exc:
+            if exc.partial is None:
+                err_console.print(f"[red]RunFault:[/red] {exc}")
+                raise typer.Exit(3) from None
+            res, fault = exc.partial, exc
+        sc = res.scenario
+        out_dir = out or Path("out") / f"{sc.name}_{sc.strategy}"
+        res.save(out_dir, plots=False)
+        if plotter is not None:
+            plotter.plot(out_dir)
+        print_collision_table(res.summary)
+        if plotter is not None:
+            plotter.wait()
+    finally:
+        if plotter is not None:
+            plotter.close()
     console.print(f"results written to {out_dir}/")
     if fault is None and res.summary.get("stopped_early"):
         console.print(

@@ -2,20 +2,20 @@
 
 :func:`plot_run` draws, for one run, the contact velocity, the contact force
 and the energy against time, rendered versus ground truth, as PNG files.
-Matplotlib with the non-interactive Agg backend; not real-time safe.
+Matplotlib with the non-interactive Agg backend, imported on first use (it
+takes longer to import than a whole run takes to simulate).
+:class:`PlotProcess` does the same in a forked helper process that imports
+matplotlib while the run is being simulated. Not real-time safe.
 """
 
 from __future__ import annotations
 
+import multiprocessing as mp
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-__all__ = ["plot_run", "PLOT_FILES"]
+__all__ = ["plot_run", "PLOT_FILES", "PlotProcess"]
 
 PLOT_FILES = ("contact_velocity.png", "contact_force.png", "energy.png")
 
@@ -29,12 +29,22 @@ def _title(res) -> str:
     return f"{sc.get('name', '')} - strategy {res.summary.get('strategy', '')}"
 
 
-def plot_run(res, out_dir: str | Path) -> list[Path]:
-    """Write the three PNG plots of a run; returns their paths.
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_run(res, out_dir: str | Path, which=(0, 1, 2)) -> list[Path]:
+    """Write the PNG plots of a run (``which``: indices into ``PLOT_FILES``); returns their paths.
 
     ``res`` is a :class:`~spacehil.results.LoadedResult` (or anything with
     ``summary`` and ``series``).
     """
+    plt = _plt()
     out = Path(out_dir)
     # at most ~5000 points a line: a figure shows no more, and long runs plot fast
     step = max(1, -(-len(res.series["t_s"]) // 5000))
@@ -43,13 +53,23 @@ def plot_run(res, out_dir: str | Path) -> list[Path]:
     has_truth = "truth_vx_mps" in s
     paths = []
 
+    if 0 in which:
+        _velocity(plt, res, s, t, has_truth, out, paths)
+    if 1 in which:
+        _force(plt, res, s, t, has_truth, out, paths)
+    if 2 in which:
+        _energy(plt, res, s, t, has_truth, out, paths)
+    return paths
+
+
+def _velocity(plt, res, s, t, has_truth, out, paths):
     fig, ax = plt.subplots(figsize=(9, 4))
     ax.plot(t, s["des_vx_mps"] * 1e3, **_DES)
     ax.plot(t, s["act_vx_mps"] * 1e3, **_ACT)
     if has_truth:
         ax.plot(t, s["truth_vx_mps"] * 1e3, **_TRUTH)
     ax.set_xlabel("time [s]")
-    ax.set_ylabel("contact-point velocity $v_x$ (sensor frame) [mm/s]")
+    ax.set_ylabel("contact-point velocity v_x (sensor frame) [mm/s]")
     ax.set_title(_title(res))
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
@@ -58,13 +78,15 @@ def plot_run(res, out_dir: str | Path) -> list[Path]:
     fig.savefig(paths[-1], dpi=100)
     plt.close(fig)
 
+
+def _force(plt, res, s, t, has_truth, out, paths):
     fig, ax = plt.subplots(figsize=(9, 4))
-    ax.plot(t, s["mea_Fx_N"], color="tab:blue", lw=0.8, label="measured $F_x$")
-    ax.plot(t, s["true_Fx_N"], color="tab:orange", lw=0.8, alpha=0.8, label="true contact $F_x$")
+    ax.plot(t, s["mea_Fx_N"], color="tab:blue", lw=0.8, label="measured F_x")
+    ax.plot(t, s["true_Fx_N"], color="tab:orange", lw=0.8, alpha=0.8, label="true contact F_x")
     if has_truth:
-        ax.plot(t, s["truth_Fx_N"], **{**_TRUTH, "label": "ground truth $F_x$"})
+        ax.plot(t, s["truth_Fx_N"], **{**_TRUTH, "label": "ground truth F_x"})
     ax.set_xlabel("time [s]")
-    ax.set_ylabel("contact force on the target $F_x$ [N]")
+    ax.set_ylabel("contact force on the target F_x [N]")
     ax.set_title(_title(res))
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
@@ -73,17 +95,22 @@ def plot_run(res, out_dir: str | Path) -> list[Path]:
     fig.savefig(paths[-1], dpi=100)
     plt.close(fig)
 
+
+def _energy(plt, res, s, t, has_truth, out, paths):
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     ax.semilogy(t, s["kinetic_energy_J"] * 1e3, **{**_DES, "label": "rendered"})
     if has_truth:
         ax.semilogy(t, s["truth_kinetic_energy_J"] * 1e3, **{**_TRUTH, "label": "ground truth"})
     ax.set_ylabel("relative kinetic energy [mJ]")
     ax.set_title(_title(res))
-    ax.grid(alpha=0.3, which="both")
+    ax.grid(alpha=0.3)
+    # no minor ticks on the log axis: their labels cost most of the figure's time
+    from matplotlib.ticker import LogLocator, NullLocator
+
+    ax.yaxis.set_major_locator(LogLocator(base=10.0, numticks=8))
+    ax.yaxis.set_minor_locator(NullLocator())
     ax.legend(loc="best", fontsize=8)
-    port_label = (
-        r"port energy $E = \sum F_{comp} \cdot v_{des} T$ (Eq. 7); < 0: the loop made energy"
-    )
+    port_label = "port energy E = Σ F_comp·v_des T (Eq. 7); < 0: the loop made energy"
     ax2.plot(t, np.asarray(s["E_port_J"]) * 1e3, color="tab:green", lw=1.0, label=port_label)
     ax2.axhline(0.0, color="black", lw=0.5)
     ax2.set_xlabel("time [s]")
@@ -94,4 +121,83 @@ def plot_run(res, out_dir: str | Path) -> list[Path]:
     paths.append(out / PLOT_FILES[2])
     fig.savefig(paths[-1], dpi=100)
     plt.close(fig)
-    return paths
+
+
+def _plot_worker(conn, which) -> None:
+    """Child process: import matplotlib, then plot each result directory it is sent."""
+    try:
+        _plt()
+        while True:
+            path = conn.recv()
+            if path is None:
+                return
+            try:
+                from .results import load_result
+
+                plot_run(load_result(path), path, which)
+                conn.send(None)
+            except Exception as exc:  # reported to the parent, which raises it
+                conn.send(f"{type(exc).__name__}: {exc}")
+    except (EOFError, KeyboardInterrupt):
+        return
+
+
+class PlotProcess:
+    """Plots a result directory in forked processes that imported matplotlib early.
+
+    One worker: on two cores it imports matplotlib beside the simulation.
+    ``plot(dir)`` hands the directory over, ``wait()`` blocks until the PNG
+    files are written (raising ``RuntimeError`` with a worker's error if
+    plotting failed), ``close()`` ends the processes. Where ``fork`` is not
+    available it plots in this process.
+    """
+
+    SPLIT = ((0, 1, 2),)
+
+    def __init__(self):
+        self._workers = []
+        self._pending = False
+        if "fork" in mp.get_all_start_methods():
+            ctx = mp.get_context("fork")
+            for which in self.SPLIT:
+                conn, child = ctx.Pipe()
+                proc = ctx.Process(target=_plot_worker, args=(child, which), daemon=True)
+                proc.start()
+                child.close()
+                self._workers.append((proc, conn))
+
+    def plot(self, out_dir: str | Path) -> None:
+        if not self._workers:
+            from .results import load_result
+
+            plot_run(load_result(out_dir), out_dir)
+            return
+        for _, conn in self._workers:
+            conn.send(str(out_dir))
+        self._pending = True
+
+    def wait(self) -> None:
+        if not self._pending:
+            return
+        errors = []
+        for _, conn in self._workers:
+            try:
+                err = conn.recv()
+            except EOFError:
+                err = "a plotting process ended unexpectedly"
+            if err is not None:
+                errors.append(err)
+        self._pending = False
+        if errors:
+            raise RuntimeError(f"plots failed: {'; '.join(errors)}")
+
+    def close(self) -> None:
+        for proc, conn in self._workers:
+            try:
+                conn.send(None)
+            except (BrokenPipeError, OSError):
+                pass
+            proc.join(timeout=10)
+            if proc.is_alive():
+                proc.terminate()
+        self._workers = []
