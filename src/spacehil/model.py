@@ -360,7 +360,7 @@ def build_model(sc: Scenario) -> Model:
     sensor_delay = int(round(s.transport_delay_s / dt))  # <= MAX_DELAY_TICKS (config)
     return Model(
         dt=float(dt),
-        integrator=int({"symplectic_euler": 0, "rk4": 1}[sc.dynamics.integrator]),
+        integrator=int(INTEGRATOR_CODES[sc.dynamics.integrator]),
         mass=np.array([sc.target.mass_kg, sc.servicer.mass_kg]),
         inertia=inertia,
         inertia_inv=np.linalg.inv(inertia),
