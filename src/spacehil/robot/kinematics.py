@@ -322,13 +322,8 @@ def fk(dh, q):
     -----
     Real-time safe (tuples only, no allocation).
     """
-    R = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-    p = (0.0, 0.0, 0.0)
-    for i in range(6):
-        Ri, pi = dh_transform(dh[i, 0], dh[i, 1], dh[i, 2], q[i] + dh[i, 3])
-        pw = mat_vec(R, pi)
-        p = (p[0] + pw[0], p[1] + pw[1], p[2] + pw[2])
-        R = mat_mul(R, Ri)
+    # the tick's one pass of the chain (sparse link products), at rest
+    R, p, _, _, _ = fk_point_twist(dh, q, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     return R, p
 
 
