@@ -111,6 +111,31 @@ def test_nan_from_the_sensor_is_held_counted_and_never_reaches_the_dynamics():
     assert np.all(np.isfinite(d.bodies))
 
 
+@pytest.mark.parametrize("strategy", ["none", "paper"])
+def test_every_tick_writes_its_whole_log_row_also_the_faulting_one(strategy):
+    """The runner's log buffer is never pre-filled: each tick writes every
+    column of its row, and a tick that stops at a fault writes NaN where it
+    did not get (here: the command of a safety-stopped tick)."""
+    sc = load_scenario(SCENARIOS / "virtual_wall.toml").with_updates(
+        strategy=strategy, **{"safety.max_force_N": 60.0}
+    )
+    m = build_model(sc)
+    d = make_data(sc, m)
+    assert preroll(m, d, preroll_ticks(sc)) == 0
+    n = 3000
+    sentinel = 1.2345e300
+    log = np.full((n, N_COLUMNS), sentinel)
+    k = run_ticks(m, d, np.random.default_rng(0).standard_normal((n, 6)), log)
+    assert 0 < k < n, "the safety stop should end the run in the first contact"
+    written = log[: k + 1]
+    assert not np.any(written == sentinel), [
+        c for c in range(N_COLUMNS) if np.any(written[:, c] == sentinel)
+    ]
+    assert np.all(log[k + 1 :] == sentinel), "no row after the fault is touched"
+    q_cmd = written[:, col("q1_cmd_rad") : col("rail_cmd_m") + 1]
+    assert np.all(np.isfinite(q_cmd[:k])) and np.all(np.isnan(q_cmd[k]))
+
+
 def test_unreachable_pose_stops_the_run_with_everything_computed_so_far():
     with pytest.raises(RunFault) as exc:
         spacehil.run(

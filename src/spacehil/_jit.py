@@ -9,7 +9,19 @@
   the kernels guard explicitly) instead of raising, so no hidden branch
   and exception path sits in every division of the hot loop;
 * ``nogil=True``: a compiled tick releases the GIL (threads of a real-time
-  runner or a batch can run beside it).
+  runner or a batch can run beside it);
+* ``_nrt=False``: numba's reference-counting runtime is off. A kernel
+  never allocates, so it needs none, and without it no array view or
+  argument costs an ``NRT_incref``/``NRT_decref`` call (with it on, those
+  calls were about a sixth of the tick's time). The few offline kernels that
+  return a new array (the ground truth's right-hand side) ask for it back
+  with ``@kernel(_nrt=True)``;
+* ``forceinline=True``: LLVM inlines every kernel into its caller, so a
+  whole tick is one straight function with no calls (numba's calling
+  convention passes each nested array as seven words on the stack and
+  checks a status after every call; inlined, the tick ran about 25 %
+  faster). Typing is unchanged (this is LLVM's ``alwaysinline``, not
+  numba's IR-level ``inline="always"``), so compile time barely moves.
 
 ``fastmath`` is deliberately off: the kernels rely on ``isfinite`` checks
 to catch faults, which ``fastmath``'s no-NaN assumption would delete.
@@ -23,7 +35,7 @@ from numba import njit
 
 __all__ = ["kernel"]
 
-_OPTIONS = dict(cache=True, error_model="numpy", nogil=True)
+_OPTIONS = dict(cache=True, error_model="numpy", nogil=True, _nrt=False, forceinline=True)
 
 
 def kernel(fn=None, **options):

@@ -80,7 +80,6 @@ __all__ = [
     "SYMPLECTIC_EULER",
     "RK4",
     "body_derivative",
-    "body_derivative_into",
     "body_row",
     "step_body",
     "wrench_about_com",
@@ -155,54 +154,67 @@ def body_derivative(x, F_N, tau_N, mass, inertia, inertia_inv, i):
 
 
 @kernel
-def body_derivative_into(x, o, F_N, tau_N, mass, inertia, inertia_inv, i, out):
-    """:func:`body_derivative` of the 13-state at ``x[o:o+13]``, written to ``out[o:o+13]``.
-
-    Flat-array form for the Runge-Kutta stages (no 13-tuples to carry).
-    """
-    q = (x[o + 6], x[o + 7], x[o + 8], x[o + 9])
-    w = (x[o + 10], x[o + 11], x[o + 12])
-    inv_m = 1.0 / mass[i]
-    tau_B = mat_T_vec(quat_to_mat(q), tau_N)
-    qd = quat_mul(q, (0.0, w[0], w[1], w[2]))
-    wd = _omega_dot(w, tau_B, inertia, inertia_inv, i)
-    for j in range(3):
-        out[o + j] = x[o + 3 + j]
-        out[o + 3 + j] = F_N[j] * inv_m
-        out[o + 10 + j] = wd[j]
-    for j in range(4):
-        out[o + 6 + j] = 0.5 * qd[j]
-
-
-@kernel
 def body_row(bodies, i):
     """Body ``i``'s 13-state as a tuple (no allocation)."""
-    b = bodies[i]
     return (
-        b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7], b[8], b[9], b[10], b[11], b[12]
+        bodies[i, 0], bodies[i, 1], bodies[i, 2], bodies[i, 3], bodies[i, 4], bodies[i, 5],
+        bodies[i, 6], bodies[i, 7], bodies[i, 8], bodies[i, 9], bodies[i, 10], bodies[i, 11],
+        bodies[i, 12],
     )  # fmt: skip
 
 
 @kernel
-def _rk4_body(bodies, i, F_N, tau_N, mass, inertia, inertia_inv, dt, work):
-    """Classical RK4 of one body under a constant wrench; ``work`` (6, 13) scratch."""
-    x0, xs, k1, k2, k3, k4 = work[0], work[1], work[2], work[3], work[4], work[5]
-    for j in range(13):
-        x0[j] = bodies[i, j]
-    body_derivative_into(x0, 0, F_N, tau_N, mass, inertia, inertia_inv, i, k1)
-    for j in range(13):
-        xs[j] = x0[j] + 0.5 * dt * k1[j]
-    body_derivative_into(xs, 0, F_N, tau_N, mass, inertia, inertia_inv, i, k2)
-    for j in range(13):
-        xs[j] = x0[j] + 0.5 * dt * k2[j]
-    body_derivative_into(xs, 0, F_N, tau_N, mass, inertia, inertia_inv, i, k3)
-    for j in range(13):
-        xs[j] = x0[j] + dt * k3[j]
-    body_derivative_into(xs, 0, F_N, tau_N, mass, inertia, inertia_inv, i, k4)
-    for j in range(13):
-        bodies[i, j] = x0[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-    q = quat_normalize((bodies[i, 6], bodies[i, 7], bodies[i, 8], bodies[i, 9]))
+def _axpy13(x, h, k):
+    """``x + h k`` for 13-tuples (one body's state)."""
+    return (
+        x[0] + h * k[0], x[1] + h * k[1], x[2] + h * k[2], x[3] + h * k[3],
+        x[4] + h * k[4], x[5] + h * k[5], x[6] + h * k[6], x[7] + h * k[7],
+        x[8] + h * k[8], x[9] + h * k[9], x[10] + h * k[10], x[11] + h * k[11],
+        x[12] + h * k[12],
+    )  # fmt: skip
+
+
+@kernel
+def _rk4_combine(x, h, k1, k2, k3, k4):
+    """``x + h/6 (k1 + 2 k2 + 2 k3 + k4)`` for 13-tuples."""
+    c = h / 6.0
+    return (
+        x[0] + c * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+        x[1] + c * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+        x[2] + c * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+        x[3] + c * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+        x[4] + c * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
+        x[5] + c * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]),
+        x[6] + c * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6]),
+        x[7] + c * (k1[7] + 2.0 * k2[7] + 2.0 * k3[7] + k4[7]),
+        x[8] + c * (k1[8] + 2.0 * k2[8] + 2.0 * k3[8] + k4[8]),
+        x[9] + c * (k1[9] + 2.0 * k2[9] + 2.0 * k3[9] + k4[9]),
+        x[10] + c * (k1[10] + 2.0 * k2[10] + 2.0 * k3[10] + k4[10]),
+        x[11] + c * (k1[11] + 2.0 * k2[11] + 2.0 * k3[11] + k4[11]),
+        x[12] + c * (k1[12] + 2.0 * k2[12] + 2.0 * k3[12] + k4[12]),
+    )
+
+
+@kernel
+def _store_body(bodies, i, x):
+    """Write a 13-tuple state to body ``i``, its quaternion renormalised."""
+    q = quat_normalize((x[6], x[7], x[8], x[9]))
+    for j in range(6):
+        bodies[i, j] = x[j]
     bodies[i, 6], bodies[i, 7], bodies[i, 8], bodies[i, 9] = q[0], q[1], q[2], q[3]
+    bodies[i, 10], bodies[i, 11], bodies[i, 12] = x[10], x[11], x[12]
+
+
+@kernel
+def _rk4_body(bodies, i, F_N, tau_N, mass, inertia, inertia_inv, dt):
+    """Classical RK4 of one body under a constant wrench (13-tuples, no scratch)."""
+    x0 = body_row(bodies, i)
+    a = (F_N, tau_N, mass, inertia, inertia_inv, i)
+    k1 = body_derivative(x0, *a)
+    k2 = body_derivative(_axpy13(x0, 0.5 * dt, k1), *a)
+    k3 = body_derivative(_axpy13(x0, 0.5 * dt, k2), *a)
+    k4 = body_derivative(_axpy13(x0, dt, k3), *a)
+    _store_body(bodies, i, _rk4_combine(x0, dt, k1, k2, k3, k4))
 
 
 @kernel
@@ -213,31 +225,28 @@ def step_body(bodies, i, F_N, tau_N, mass, inertia, inertia_inv, dt, integrator)
     held constant over the step. ``integrator`` is ``SYMPLECTIC_EULER`` or
     ``RK4`` (see module docstring). Real-time safe.
     """
-    b = bodies[i]
-    if integrator == SYMPLECTIC_EULER:
-        inv_m = 1.0 / mass[i]
-        for j in range(3):
-            b[3 + j] += F_N[j] * inv_m * dt
-            b[j] += b[3 + j] * dt
-        # rotation in momentum form: body momentum Pi = I w receives the torque
-        # impulse, the attitude turns by phi = I^-1 Pi dt, and Pi is carried
-        # along: Pi' = exp(phi)^T Pi, so R' Pi' = R Pi + tau_N dt exactly.
-        q = (b[6], b[7], b[8], b[9])
-        w = (b[10], b[11], b[12])
-        tau_B = mat_T_vec(quat_to_mat(q), tau_N)
-        h = _mat3_vec(inertia, i, w)
-        h = (h[0] + tau_B[0] * dt, h[1] + tau_B[1] * dt, h[2] + tau_B[2] * dt)
-        w_mid = _mat3_vec(inertia_inv, i, h)
-        dq = quat_exp((w_mid[0] * dt, w_mid[1] * dt, w_mid[2] * dt))
-        q = quat_normalize(quat_mul(q, dq))
-        h = mat_T_vec(quat_to_mat(dq), h)
-        w = _mat3_vec(inertia_inv, i, h)
-    else:
-        work = np.empty((6, 13))
-        _rk4_body(bodies, i, F_N, tau_N, mass, inertia, inertia_inv, dt, work)
+    if integrator != SYMPLECTIC_EULER:
+        _rk4_body(bodies, i, F_N, tau_N, mass, inertia, inertia_inv, dt)
         return
-    b[6], b[7], b[8], b[9] = q[0], q[1], q[2], q[3]
-    b[10], b[11], b[12] = w[0], w[1], w[2]
+    inv_m = 1.0 / mass[i]
+    for j in range(3):
+        bodies[i, 3 + j] += F_N[j] * inv_m * dt
+        bodies[i, j] += bodies[i, 3 + j] * dt
+    # rotation in momentum form: body momentum Pi = I w receives the torque
+    # impulse, the attitude turns by phi = I^-1 Pi dt, and Pi is carried
+    # along: Pi' = exp(phi)^T Pi, so R' Pi' = R Pi + tau_N dt exactly.
+    q = (bodies[i, 6], bodies[i, 7], bodies[i, 8], bodies[i, 9])
+    w = (bodies[i, 10], bodies[i, 11], bodies[i, 12])
+    tau_B = mat_T_vec(quat_to_mat(q), tau_N)
+    h = _mat3_vec(inertia, i, w)
+    h = (h[0] + tau_B[0] * dt, h[1] + tau_B[1] * dt, h[2] + tau_B[2] * dt)
+    w_mid = _mat3_vec(inertia_inv, i, h)
+    dq = quat_exp((w_mid[0] * dt, w_mid[1] * dt, w_mid[2] * dt))
+    q = quat_normalize(quat_mul(q, dq))
+    h = mat_T_vec(quat_to_mat(dq), h)
+    w = _mat3_vec(inertia_inv, i, h)
+    bodies[i, 6], bodies[i, 7], bodies[i, 8], bodies[i, 9] = q[0], q[1], q[2], q[3]
+    bodies[i, 10], bodies[i, 11], bodies[i, 12] = w[0], w[1], w[2]
 
 
 # --------------------------------------------------------------- geometry
@@ -267,18 +276,18 @@ def wrench_about_com(F_S, M_S, R_N_S, p_N_S, r_N_com):
 @kernel
 def sensor_pose(bodies, R_tc_S, p_tc_S):
     """Pose ``T_N_S`` of the sensor frame fixed on the target: ``T_N_tc T_tc_S``."""
-    b = bodies[TARGET]
-    R_N_tc = quat_to_mat((b[6], b[7], b[8], b[9]))
-    p = add(mat_vec(R_N_tc, p_tc_S), (b[0], b[1], b[2]))
+    t = TARGET
+    R_N_tc = quat_to_mat((bodies[t, 6], bodies[t, 7], bodies[t, 8], bodies[t, 9]))
+    p = add(mat_vec(R_N_tc, p_tc_S), (bodies[t, 0], bodies[t, 1], bodies[t, 2]))
     return mat_mul(R_N_tc, R_tc_S), p
 
 
 @kernel
 def tool_pose(bodies, R_sc_tool, p_sc_tool):
     """Pose ``T_N_tool`` of the servicer's docking tool (rod tip): ``T_N_sc T_sc_tool``."""
-    b = bodies[SERVICER]
-    R_N_sc = quat_to_mat((b[6], b[7], b[8], b[9]))
-    p = add(mat_vec(R_N_sc, p_sc_tool), (b[0], b[1], b[2]))
+    s = SERVICER
+    R_N_sc = quat_to_mat((bodies[s, 6], bodies[s, 7], bodies[s, 8], bodies[s, 9]))
+    p = add(mat_vec(R_N_sc, p_sc_tool), (bodies[s, 0], bodies[s, 1], bodies[s, 2]))
     return mat_mul(R_N_sc, R_sc_tool), p
 
 
@@ -296,8 +305,8 @@ def tool_relative_state(bodies, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool):
     """
     R_N_S, p_N_S = sensor_pose(bodies, R_tc_S, p_tc_S)
     R_N_tool, p_N_tool = tool_pose(bodies, R_sc_tool, p_sc_tool)
-    bt = bodies[TARGET]
-    bs = bodies[SERVICER]
+    bt = body_row(bodies, TARGET)
+    bs = body_row(bodies, SERVICER)
     R_N_tc = quat_to_mat((bt[6], bt[7], bt[8], bt[9]))
     R_N_sc = quat_to_mat((bs[6], bs[7], bs[8], bs[9]))
     w_t = mat_vec(R_N_tc, (bt[10], bt[11], bt[12]))
@@ -314,24 +323,24 @@ def tool_relative_state(bodies, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool):
 
 
 @kernel
-def _pair_derivative_into(x, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, out):
-    """Derivatives of both bodies (flat 26-state ``x``) with the wrench applied at
-    the *current* sensor origin of the stage state (so that dL/dt = 0 at every stage)."""
-    R_N_tc = quat_to_mat((x[6], x[7], x[8], x[9]))
+def _pair_derivative(xt, xs, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv):
+    """Derivatives of both bodies' 13-states (target ``xt``, servicer ``xs``) with the
+    wrench applied at the *current* sensor origin of the stage state (so that
+    dL/dt = 0 at every stage)."""
+    R_N_tc = quat_to_mat((xt[6], xt[7], xt[8], xt[9]))
     R_N_S = mat_mul(R_N_tc, R_tc_S)
-    p_N_S = add(mat_vec(R_N_tc, p_tc_S), (x[0], x[1], x[2]))
-    F_t, tau_t = wrench_about_com(F_S, M_S, R_N_S, p_N_S, (x[0], x[1], x[2]))
+    p_N_S = add(mat_vec(R_N_tc, p_tc_S), (xt[0], xt[1], xt[2]))
+    F_t, tau_t = wrench_about_com(F_S, M_S, R_N_S, p_N_S, (xt[0], xt[1], xt[2]))
     F_s, tau_s = wrench_about_com(
-        scale(-1.0, F_S), scale(-1.0, M_S), R_N_S, p_N_S, (x[13], x[14], x[15])
+        scale(-1.0, F_S), scale(-1.0, M_S), R_N_S, p_N_S, (xs[0], xs[1], xs[2])
     )
-    body_derivative_into(x, 0, F_t, tau_t, mass, inertia, inertia_inv, TARGET, out)
-    body_derivative_into(x, 13, F_s, tau_s, mass, inertia, inertia_inv, SERVICER, out)
+    kt = body_derivative(xt, F_t, tau_t, mass, inertia, inertia_inv, TARGET)
+    ks = body_derivative(xs, F_s, tau_s, mass, inertia, inertia_inv, SERVICER)
+    return kt, ks
 
 
 @kernel
-def step_two_bodies(
-    bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, dt, integrator, work=None
-):
+def step_two_bodies(bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, dt, integrator):
     """One integration step of both satellites under the contact wrench (Eq. 3-6).
 
     ``(F_S, M_S)`` acts on the target (about the sensor origin, sensor axes)
@@ -340,53 +349,33 @@ def step_two_bodies(
     same point. Symplectic Euler takes the sensor pose at the start of the
     step; RK4 re-evaluates it at every stage, so both bodies always receive the
     wrench at the same point and the system's momentum has zero rate at every
-    stage. ``work``: (6, 26) scratch for RK4 (the tick passes a preallocated
-    one; without it RK4 allocates). In place; real-time safe with ``work``.
+    stage. In place; real-time safe (the RK4 stages are tuples, no scratch).
     """
     if integrator == SYMPLECTIC_EULER:
         R_N_S, p_N_S = sensor_pose(bodies, R_tc_S, p_tc_S)
-        bt = bodies[TARGET]
-        bs = bodies[SERVICER]
-        F_t, tau_t = wrench_about_com(F_S, M_S, R_N_S, p_N_S, (bt[0], bt[1], bt[2]))
-        F_s, tau_s = wrench_about_com(
-            scale(-1.0, F_S), scale(-1.0, M_S), R_N_S, p_N_S, (bs[0], bs[1], bs[2])
-        )
+        r_t = (bodies[TARGET, 0], bodies[TARGET, 1], bodies[TARGET, 2])
+        r_s = (bodies[SERVICER, 0], bodies[SERVICER, 1], bodies[SERVICER, 2])
+        F_t, tau_t = wrench_about_com(F_S, M_S, R_N_S, p_N_S, r_t)
+        F_s, tau_s = wrench_about_com(scale(-1.0, F_S), scale(-1.0, M_S), R_N_S, p_N_S, r_s)
         step_body(bodies, TARGET, F_t, tau_t, mass, inertia, inertia_inv, dt, integrator)
         step_body(bodies, SERVICER, F_s, tau_s, mass, inertia, inertia_inv, dt, integrator)
         return
-    if work is None:
-        _rk4_pair(
-            bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, dt, np.empty((6, 26))
-        )
-    else:
-        _rk4_pair(bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, dt, work)
+    _rk4_pair(bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, dt)
 
 
 @kernel
-def _rk4_pair(bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, dt, w):
-    """Classical RK4 of both satellites (see :func:`step_two_bodies`); ``w`` (6, 26) scratch."""
-    x0, xs, k1, k2, k3, k4 = w[0], w[1], w[2], w[3], w[4], w[5]
-    for i in range(2):
-        for j in range(13):
-            x0[13 * i + j] = bodies[i, j]
+def _rk4_pair(bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, dt):
+    """Classical RK4 of both satellites (see :func:`step_two_bodies`), on 13-tuples."""
     a = (F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv)
-    _pair_derivative_into(x0, *a, k1)
-    for j in range(26):
-        xs[j] = x0[j] + 0.5 * dt * k1[j]
-    _pair_derivative_into(xs, *a, k2)
-    for j in range(26):
-        xs[j] = x0[j] + 0.5 * dt * k2[j]
-    _pair_derivative_into(xs, *a, k3)
-    for j in range(26):
-        xs[j] = x0[j] + dt * k3[j]
-    _pair_derivative_into(xs, *a, k4)
-    c = dt / 6.0
-    for i in range(2):
-        for j in range(13):
-            n = 13 * i + j
-            bodies[i, j] = x0[n] + c * (k1[n] + 2.0 * k2[n] + 2.0 * k3[n] + k4[n])
-        q = quat_normalize((bodies[i, 6], bodies[i, 7], bodies[i, 8], bodies[i, 9]))
-        bodies[i, 6], bodies[i, 7], bodies[i, 8], bodies[i, 9] = q[0], q[1], q[2], q[3]
+    t0 = body_row(bodies, TARGET)
+    s0 = body_row(bodies, SERVICER)
+    h = 0.5 * dt
+    kt1, ks1 = _pair_derivative(t0, s0, *a)
+    kt2, ks2 = _pair_derivative(_axpy13(t0, h, kt1), _axpy13(s0, h, ks1), *a)
+    kt3, ks3 = _pair_derivative(_axpy13(t0, h, kt2), _axpy13(s0, h, ks2), *a)
+    kt4, ks4 = _pair_derivative(_axpy13(t0, dt, kt3), _axpy13(s0, dt, ks3), *a)
+    _store_body(bodies, TARGET, _rk4_combine(t0, dt, kt1, kt2, kt3, kt4))
+    _store_body(bodies, SERVICER, _rk4_combine(s0, dt, ks1, ks2, ks3, ks4))
 
 
 # ------------------------------------------------------ conserved quantities
@@ -409,7 +398,7 @@ def angular_momentum(bodies, mass, inertia):
     """
     L = (0.0, 0.0, 0.0)
     for i in range(bodies.shape[0]):
-        b = bodies[i]
+        b = body_row(bodies, i)
         r = (b[0], b[1], b[2])
         p = (mass[i] * b[3], mass[i] * b[4], mass[i] * b[5])
         h_B = _mat3_vec(inertia, i, (b[10], b[11], b[12]))
@@ -423,9 +412,8 @@ def kinetic_energy(bodies, mass, inertia):
     """Total kinetic energy ``sum 1/2 m v.v + 1/2 omega.I omega`` [J]."""
     E = 0.0
     for i in range(bodies.shape[0]):
-        b = bodies[i]
-        v = (b[3], b[4], b[5])
-        w = (b[10], b[11], b[12])
+        v = (bodies[i, 3], bodies[i, 4], bodies[i, 5])
+        w = (bodies[i, 10], bodies[i, 11], bodies[i, 12])
         E += 0.5 * mass[i] * dot(v, v) + 0.5 * dot(w, _mat3_vec(inertia, i, w))
     return E
 

@@ -524,6 +524,10 @@ def controller_step(m, d, R_act, p_act, v_act, w_act, log, i):
     log[i, C_PCB] = d.po[PO_AT_BOUND]
     for j in range(3):
         log[i, C_PCF + j] = d.w_comp[j] - d.w_lead[j]
+    # every column of the row is written on every path: the command's are NaN
+    # until a command exists (a fault below leaves them so)
+    for j in range(7):
+        log[i, C_QCMD + j] = math.nan
     if f_mag > m.safety_force:
         return STATUS_SAFETY_FORCE
     # 6. free-floating dynamics of both satellites (Eq. 3-6)
@@ -538,7 +542,6 @@ def controller_step(m, d, R_act, p_act, v_act, w_act, log, i):
         m.inertia_inv,
         dt,
         m.integrator,
-        d.rk_work,
     )
     for b in range(2):
         for c in range(13):
@@ -556,8 +559,9 @@ def controller_step(m, d, R_act, p_act, v_act, w_act, log, i):
         d.rel[15 + j] = w_n[j]
     d.ints[I_REL_VALID] = 1
     st = command_from_pose(m, d, R_n, p_n)
-    for j in range(7):
-        log[i, C_QCMD + j] = d.q_cmd[j]
+    if st == STATUS_OK:
+        for j in range(7):
+            log[i, C_QCMD + j] = d.q_cmd[j]
     return st
 
 

@@ -164,7 +164,6 @@ DATA_DTYPE = np.dtype(
         ("ik_ok", I8, (8,)),  # validity of each branch
         ("q_sel", F8, (6,)),  # selected IK solution
         ("bodies_tmp", F8, (2, 13)),  # scratch for the pre-roll extrapolation
-        ("rk_work", F8, (6, 26)),  # scratch of the RK4 stages
         ("w_lead", F8, (6,)),  # wrench after Eq. 10 (F_s, M_s)
         ("lead_prev", F8, (6,)),  # previous measured wrench (lead state)
         ("lead_lp", F8, (6,)),  # lead low-pass state
@@ -474,7 +473,6 @@ def make_data(sc: Scenario, m: Model) -> Data:
         ik_ok=z(8, dtype=np.int64),
         q_sel=z(6),
         bodies_tmp=z((2, 13)),
-        rk_work=z((6, 26)),
         w_lead=z(6),
         lead_prev=z(6),
         lead_lp=z(6),

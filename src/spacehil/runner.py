@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__
+from ._jit import kernel
 from .compensation import get_strategy
 from .config import Scenario, load_scenario
 from .errors import ConfigError, RunFault
@@ -175,7 +176,9 @@ def run(
     streamed = log != "memory"
     if log not in ("memory", "none") and not isinstance(log, str | Path):
         raise ConfigError(f"log must be 'memory', 'none' or a Parquet path, got {log!r}")
-    buf = np.full((min(CHUNK_TICKS, n) if streamed else n, N_COLUMNS), np.nan)
+    # every tick writes its whole row (also the faulting one, NaN where it did
+    # not get), so the buffer needs no initial fill
+    buf = np.empty((min(CHUNK_TICKS, n) if streamed else n, N_COLUMNS))
     writer = _ParquetStream(Path(log), sc) if streamed and log != "none" else None
     tracker = CollisionTracker(sc.detection.force_off_N, _v0(sc))
     ends = _EnergyEnds()
@@ -190,8 +193,6 @@ def run(
             c = min(CHUNK_TICKS, n - done)
             noise = rng.standard_normal((c, 6))
             rows = buf[:c] if streamed else buf[done : done + c]
-            if streamed:
-                rows[:] = np.nan
             k = int(run_ticks(m, d, noise, rows))
             fault = int(d.ints[I_STATUS]) if k < c else 0
             chunk = rows[: k + (1 if fault else 0)]
@@ -235,18 +236,24 @@ def run(
 _C = {name: i for i, name in enumerate(COLUMNS)}
 
 
-def _norm3(chunk: np.ndarray, first: str) -> np.ndarray:
-    i = _C[first]
-    return np.sqrt(chunk[:, i] ** 2 + chunk[:, i + 1] ** 2 + chunk[:, i + 2] ** 2)
+@kernel
+def _tracked_columns(chunk, c_mea, c_des, c_true, out):
+    """``||F_mea||``, ``||v_des||``, ``||F_true||`` of every row (one pass over the rows)."""
+    for i in range(chunk.shape[0]):
+        for k, c in enumerate((c_mea, c_des, c_true)):
+            x, y, z = chunk[i, c], chunk[i, c + 1], chunk[i, c + 2]
+            out[k, i] = math.sqrt(x * x + y * y + z * z)
 
 
 def _track(tracker: CollisionTracker, chunk: np.ndarray) -> None:
+    norms = np.empty((3, len(chunk)))
+    _tracked_columns(chunk, _C["mea_Fx_N"], _C["des_vx_mps"], _C["true_Fx_N"], norms)
     tracker.update(
         chunk[:, _C["t_s"]],
         chunk[:, _C["in_contact"]],
-        _norm3(chunk, "mea_Fx_N"),
-        _norm3(chunk, "des_vx_mps"),
-        _norm3(chunk, "true_Fx_N"),
+        norms[0],
+        norms[1],
+        norms[2],
         chunk[:, _C["k_hat_N_per_m"]],
         chunk[:, _C["c_hat_Ns_per_m"]],
         chunk[:, _C["id_updated"]],

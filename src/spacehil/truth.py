@@ -23,7 +23,7 @@ import numpy as np
 
 from ._jit import kernel
 from .contact import contact_wrench
-from .dynamics import _pair_derivative_into, tool_relative_state
+from .dynamics import SERVICER, TARGET, _pair_derivative, body_row, tool_relative_state
 from .loop import relative_kinetic_energy
 from .math3d import dot, sub
 from .model import Data
@@ -36,10 +36,9 @@ def _load(y, d):
     for i in range(2):
         for j in range(13):
             d.bodies[i, j] = y[13 * i + j]
-            d.rk_work[0, 13 * i + j] = y[13 * i + j]
 
 
-@kernel
+@kernel(_nrt=True)
 def truth_derivative(y, M, D):
     """``dy/dt`` of both satellites (26 states) under the contact wrench of state ``y``.
 
@@ -54,16 +53,18 @@ def truth_derivative(y, M, D):
         d.bodies, m.R_tc_S, m.p_tc_S, m.R_sc_tool, m.p_sc_tool
     )
     F_S, M_S, pen = contact_wrench(m.faces, p_S, v_S)
-    _pair_derivative_into(
-        d.rk_work[0], F_S, M_S, m.R_tc_S, m.p_tc_S, m.mass, m.inertia, m.inertia_inv, d.rk_work[1]
-    )
+    kt, ks = _pair_derivative(
+        body_row(d.bodies, TARGET), body_row(d.bodies, SERVICER), F_S, M_S, m.R_tc_S, m.p_tc_S,
+        m.mass, m.inertia, m.inertia_inv,
+    )  # fmt: skip
     out = np.empty(26)
-    for j in range(26):
-        out[j] = d.rk_work[1, j]
+    for j in range(13):
+        out[13 * TARGET + j] = kt[j]
+        out[13 * SERVICER + j] = ks[j]
     return out
 
 
-@kernel
+@kernel(_nrt=True)
 def _port_states(Y, M, D):
     """Per row of ``Y`` (n, 26): tool position, velocity (sensor frame), wrench,
     penetration of each face, and the relative kinetic energy: (n, 12 + nf + 1)."""

@@ -112,6 +112,7 @@ from spacehil.math3d import (
 )
 
 from .._jit import kernel
+from ..trig import atan2, sincos
 
 __all__ = [
     "KR_QUANTEC_R2700_DH",
@@ -416,7 +417,8 @@ def fk_point_twist(dh, q, qd, p_ee_point):
         zo = cross(z, o)
         u = (u[0] + qdi * zo[0], u[1] + qdi * zo[1], u[2] + qdi * zo[2])
         th = q[i] + dh[i, 3]
-        R, o = _chain_link(R, o, dh[i, 0], dh[i, 1], dh[i, 2], math.cos(th), math.sin(th))
+        st, ct = sincos(th)
+        R, o = _chain_link(R, o, dh[i, 0], dh[i, 1], dh[i, 2], ct, st)
     pp = mat_vec(R, p_ee_point)
     p = (o[0] + pp[0], o[1] + pp[1], o[2] + pp[2])
     wp = cross(w, p)
@@ -508,7 +510,7 @@ def ik_branch(dh, R_base_ee, p_base_ee, q_ref, branch, out):
         r_rho = 1.0 / rho
         c1 = xw * r_rho
         s1 = yw * r_rho
-        t1 = math.atan2(yw, xw)
+        t1 = atan2(yw, xw)
         if sh == 1:
             t1 += _PI
             c1 = -c1
@@ -533,7 +535,7 @@ def ik_branch(dh, R_base_ee, p_base_ee, q_ref, branch, out):
     # t3 = +-g - beta
     c3 = cg * cb + sg * sb
     s3 = sg * cb - cg * sb
-    t3 = math.atan2(s3, c3)
+    t3 = atan2(s3, c3)
     u = a3 * c3 - d4 * s3
     v = a3 * s3 + d4 * c3
     # t2 = phi - psi, phi = atan2(Y, X), psi = atan2(v, a2 + u)
@@ -544,7 +546,7 @@ def ik_branch(dh, R_base_ee, p_base_ee, q_ref, branch, out):
     cq, sq = (w2 * (1.0 / rq), v * (1.0 / rq)) if rq > 0.0 else (1.0, 0.0)
     c2 = cp * cq + sp * sq
     s2 = sp * cq - cp * sq
-    t2 = math.atan2(s2, c2)
+    t2 = atan2(s2, c2)
     # R_0_3 by the sparse link product
     I3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
     o = (0.0, 0.0, 0.0)
@@ -561,12 +563,12 @@ def ik_branch(dh, R_base_ee, p_base_ee, q_ref, branch, out):
         r02 = c4 * M[2] + s4 * M[5]
         r10 = -s4 * M[0] + c4 * M[3]
         r11 = -s4 * M[1] + c4 * M[4]
-        t5 = math.atan2(-r02, M[8])
-        t6 = math.atan2(r10, r11)
+        t5 = atan2(-r02, M[8])
+        t6 = atan2(r10, r11)
     else:
-        t5 = math.atan2(s5, c5)
-        t4 = math.atan2(-M[5], -M[2])
-        t6 = math.atan2(-M[7], M[6])
+        t5 = atan2(s5, c5)
+        t4 = atan2(-M[5], -M[2])
+        t6 = atan2(-M[7], M[6])
         if wr == 1:
             t4 += _PI
             t5 = -t5
