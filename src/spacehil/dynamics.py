@@ -67,7 +67,7 @@ from .math3d import (
     mat_vec,
     quat_exp,
     quat_mul,
-    quat_normalize,
+    quat_renormalize,
     quat_to_mat,
     scale,
     sub,
@@ -198,7 +198,7 @@ def _rk4_combine(x, h, k1, k2, k3, k4):
 @kernel
 def _store_body(bodies, i, x):
     """Write a 13-tuple state to body ``i``, its quaternion renormalised."""
-    q = quat_normalize((x[6], x[7], x[8], x[9]))
+    q = quat_renormalize((x[6], x[7], x[8], x[9]))
     for j in range(6):
         bodies[i, j] = x[j]
     bodies[i, 6], bodies[i, 7], bodies[i, 8], bodies[i, 9] = q[0], q[1], q[2], q[3]
@@ -242,7 +242,7 @@ def step_body(bodies, i, F_N, tau_N, mass, inertia, inertia_inv, dt, integrator)
     h = (h[0] + tau_B[0] * dt, h[1] + tau_B[1] * dt, h[2] + tau_B[2] * dt)
     w_mid = _mat3_vec(inertia_inv, i, h)
     dq = quat_exp((w_mid[0] * dt, w_mid[1] * dt, w_mid[2] * dt))
-    q = quat_normalize(quat_mul(q, dq))
+    q = quat_renormalize(quat_mul(q, dq))
     h = mat_T_vec(quat_to_mat(dq), h)
     w = _mat3_vec(inertia_inv, i, h)
     bodies[i, 6], bodies[i, 7], bodies[i, 8], bodies[i, 9] = q[0], q[1], q[2], q[3]

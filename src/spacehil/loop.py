@@ -99,6 +99,7 @@ __all__ = [
     "controller_step",
     "controller_tick",
     "run_ticks",
+    "TRACK_ROWS",
     "command_from_bodies",
     "command_from_pose",
     "preroll",
@@ -413,9 +414,10 @@ def facility_step(m, d, noise, log, i):
     the actual tool pose and twist (Eq. 1-2, 16-17); the contact law gives the
     true wrench (Eq. 23-24); the sensor model writes the measured wrench to
     ``d.w_mea``. Only in simulation: on a testbed the same values come from
-    the robot's encoders and the F/T sensor. Logs the facility's columns of
-    row ``i`` and returns the actual tool state ``R, p, v, omega`` (sensor
-    frame). Real-time safe.
+    the robot's encoders and the F/T sensor. ``noise``: this tick's six
+    standard normal draws. Logs the facility's columns of row ``i`` and
+    returns the actual tool state ``R, p, v, omega`` (sensor frame).
+    Real-time safe.
     """
     _robot_follow(m, d)
     R_act, p_act, v_act, w_act = robot_tool_state(
@@ -431,7 +433,7 @@ def facility_step(m, d, noise, log, i):
         d.sensor_u_prev,
         m.sensor_a,
         m.sensor_c1,
-        (noise[i, 0], noise[i, 1], noise[i, 2], noise[i, 3], noise[i, 4], noise[i, 5]),
+        noise,
         m.sensor_sigma,
         m.sensor_bias,
         m.sensor_saturation,
@@ -573,8 +575,8 @@ def tick(m, d, noise, log, i):
     ----------
     m, d : records
         The model's and data's records (``Model.arr[0]``, ``Data.arr[0]``).
-    noise : (n, 6) array
-        Standard normal draws for the sensor; row ``i`` is this tick's.
+    noise : 6-tuple
+        This tick's standard normal draws for the sensor channels.
     log : (n, N_COLUMNS) array
         The log; row ``i`` is this tick's (written).
     i : int
@@ -617,25 +619,62 @@ def controller_tick(M, D, q_meas, qd_meas, w_meas, log, i):
     return st
 
 
-def run_ticks(m, d, noise: np.ndarray, log: np.ndarray) -> int:
+def run_ticks(m, d, noise: np.ndarray, log: np.ndarray, track: np.ndarray | None = None) -> int:
     """Run ``len(noise)`` ticks of a :class:`~spacehil.model.Model` / ``Data`` pair.
 
     Row ``i`` of ``noise`` (standard normal draws) feeds tick ``i``, whose log
-    row is ``log[i]``. Stops at the first fault. Returns the number of ticks
-    completed; the fault (if any) is in ``d.ints[I_STATUS]``, and the faulting
-    tick's row is logged as far as it got.
+    row is ``log[i]`` (every column written; NaN where a faulting tick did not
+    get); a ``log`` of one row is a scratch row every tick overwrites (when
+    only ``track`` is wanted: sweeps). Stops at the first fault. Returns the
+    number of ticks completed; the fault (if any) is in ``d.ints[I_STATUS]``.
+    ``track``, if given, ``(len(TRACK_ROWS), len(noise))``, receives the
+    collision tracker's inputs of each tick, contiguous (cheaper than reading
+    strided log columns later).
     """
-    return int(_run_ticks(m.arr, d.arr, noise, log))
+    if log.shape[0] < len(noise) and log.shape[0] != 1:
+        raise ValueError(
+            f"log has {log.shape[0]} rows for {len(noise)} ticks (needs that many, or 1)"
+        )
+    if track is None:
+        track = np.empty((len(TRACK_ROWS), len(noise)))
+    return int(_run_ticks(m.arr, d.arr, noise, log, _TRACK_COLS, track))
+
+
+#: Rows of the ``track`` array :func:`run_ticks` fills beside the log: what the
+#: collision tracker reads, contiguous (plain columns, then 3-vector norms).
+TRACK_PLAIN = (
+    "t_s", "in_contact", "k_hat_N_per_m", "c_hat_Ns_per_m", "id_updated", "kinetic_energy_J",
+    "E_port_J",
+)  # fmt: skip
+TRACK_NORMS = ("mea_Fx_N", "des_vx_mps", "true_Fx_N")
+TRACK_ROWS = TRACK_PLAIN + ("F_mea_norm_N", "v_des_norm_mps", "F_true_norm_N")
+_TRACK_COLS = np.array([_IDX[c] for c in TRACK_PLAIN + TRACK_NORMS], dtype=np.int64)
+_N_PLAIN = len(TRACK_PLAIN)
 
 
 @kernel
-def _run_ticks(M, D, noise, log):
+def _track_row(log, r, cols, track, i):
+    """Copy log row ``r``'s tracked columns into ``track[:, i]`` (the row is still in cache)."""
+    for k in range(_N_PLAIN):
+        track[k, i] = log[r, cols[k]]
+    for k in range(_N_PLAIN, cols.shape[0]):
+        c = cols[k]
+        x, y, z = log[r, c], log[r, c + 1], log[r, c + 2]
+        track[k, i] = math.sqrt(x * x + y * y + z * z)
+
+
+@kernel
+def _run_ticks(M, D, noise, log, cols, track):
     """Compiled loop of :func:`run_ticks` over the 1-element record arrays."""
     m = M[0]
     d = D[0]
     n = noise.shape[0]
+    keep = log.shape[0] >= n  # else one scratch row, overwritten every tick
     for i in range(n):
-        st = tick(m, d, noise, log, i)
+        r = i if keep else 0
+        w = (noise[i, 0], noise[i, 1], noise[i, 2], noise[i, 3], noise[i, 4], noise[i, 5])
+        st = tick(m, d, w, log, r)
+        _track_row(log, r, cols, track, i)
         if st != STATUS_OK:
             d.ints[I_STATUS] = st
             return i

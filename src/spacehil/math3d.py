@@ -44,6 +44,7 @@ __all__ = [
     "quat_mul",
     "quat_conj",
     "quat_normalize",
+    "quat_renormalize",
     "quat_to_mat",
     "mat_to_quat",
     "quat_rotate",
@@ -186,6 +187,23 @@ def quat_normalize(q):
         return (1.0, 0.0, 0.0, 0.0)
     inv = 1.0 / n
     return (q[0] * inv, q[1] * inv, q[2] * inv, q[3] * inv)
+
+
+@kernel
+def quat_renormalize(q):
+    """:func:`quat_normalize` for a quaternion that is unit to rounding already.
+
+    For ``|q|^2 = 1 + e`` with ``|e| <= 1e-6`` (a product of unit quaternions,
+    an integration step), one Newton step of ``1/sqrt`` from 1, the factor
+    ``1 - e/2``, is exact to rounding (its error is ``3 e^2 / 8``) and needs
+    no square root and no division; otherwise :func:`quat_normalize`.
+    """
+    n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]
+    e = n2 - 1.0
+    if not abs(e) <= 1e-6:  # also NaN
+        return quat_normalize(q)
+    f = 1.0 - 0.5 * e
+    return (q[0] * f, q[1] * f, q[2] * f, q[3] * f)
 
 
 @kernel

@@ -28,11 +28,18 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from ._jit import kernel
 from .compensation import get_strategy
 from .config import Scenario, load_scenario
 from .errors import ConfigError, RunFault
-from .loop import COLUMNS, N_COLUMNS, SAFETY_STOPS, STATUS_MESSAGES, preroll, run_ticks
+from .loop import (
+    COLUMNS,
+    N_COLUMNS,
+    SAFETY_STOPS,
+    STATUS_MESSAGES,
+    TRACK_ROWS,
+    preroll,
+    run_ticks,
+)
 from .metrics import (
     CollisionTracker,
     collision_table,
@@ -178,32 +185,36 @@ def run(
         raise ConfigError(f"log must be 'memory', 'none' or a Parquet path, got {log!r}")
     # every tick writes its whole row (also the faulting one, NaN where it did
     # not get), so the buffer needs no initial fill
-    buf = np.empty((min(CHUNK_TICKS, n) if streamed else n, N_COLUMNS))
+    # (without a log, one scratch row: only the tracker's columns are kept)
+    rows_needed = 1 if log == "none" else min(CHUNK_TICKS, n) if streamed else n
+    buf = np.empty((rows_needed, N_COLUMNS))
     writer = _ParquetStream(Path(log), sc) if streamed and log != "none" else None
     tracker = CollisionTracker(sc.detection.force_off_N, _v0(sc))
     ends = _EnergyEnds()
-    rng = np.random.default_rng(sc.seed)
+    noise_ahead = _NoiseAhead(np.random.default_rng(sc.seed), n)
+    track = np.empty((len(TRACK_ROWS), min(CHUNK_TICKS, n)))
     done = 0
     fault = 0
     if notice is not None:  # the first chunk compiles run_ticks (if not cached)
-        run_ticks(m, make_data(sc, m), np.zeros((0, 6)), buf[:0])
+        run_ticks(m, make_data(sc, m), np.zeros((0, 6)), buf[:0], track[:, :0])
         notice.cancel()
     try:
         while done < n:
-            c = min(CHUNK_TICKS, n - done)
-            noise = rng.standard_normal((c, 6))
-            rows = buf[:c] if streamed else buf[done : done + c]
-            k = int(run_ticks(m, d, noise, rows))
+            noise = noise_ahead.next()  # and the next chunk's is drawn meanwhile
+            c = len(noise)
+            rows = buf if log == "none" else buf[:c] if streamed else buf[done : done + c]
+            k = int(run_ticks(m, d, noise, rows, track[:, :c]))
             fault = int(d.ints[I_STATUS]) if k < c else 0
-            chunk = rows[: k + (1 if fault else 0)]
-            _track(tracker, chunk)
-            ends.update(chunk)
+            r = k + (1 if fault else 0)
+            _track(tracker, track[:, :r])
+            ends.update(track[:, :r])
             if writer is not None:
-                writer.write(chunk)
+                writer.write(rows[:r])
             done += k
             if fault:
                 break
     finally:
+        noise_ahead.close()
         if writer is not None:
             writer.close()
     loop_wall = time.perf_counter() - t_wall
@@ -236,44 +247,72 @@ def run(
 _C = {name: i for i, name in enumerate(COLUMNS)}
 
 
-@kernel
-def _tracked_columns(chunk, c_mea, c_des, c_true, out):
-    """``||F_mea||``, ``||v_des||``, ``||F_true||`` of every row (one pass over the rows)."""
-    for i in range(chunk.shape[0]):
-        for k, c in enumerate((c_mea, c_des, c_true)):
-            x, y, z = chunk[i, c], chunk[i, c + 1], chunk[i, c + 2]
-            out[k, i] = math.sqrt(x * x + y * y + z * z)
+class _NoiseAhead:
+    """The sensor's standard normal draws, chunk by chunk, each drawn in a thread
+    while the compiled loop runs the previous one (both release the GIL).
+
+    The draws are the same, in the same order, as one ``rng.standard_normal``
+    per chunk in sequence. The first chunk is short so the loop starts at once.
+    """
+
+    FIRST = 1024
+
+    def __init__(self, rng: np.random.Generator, n: int):
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.rng = rng
+        self.left = n
+        self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="spacehil-noise")
+        self.pending = self._submit(min(self.FIRST, CHUNK_TICKS))
+
+    def _submit(self, size: int):
+        size = min(size, self.left)
+        self.left -= size
+        return self.pool.submit(self.rng.standard_normal, (size, 6)) if size > 0 else None
+
+    def next(self) -> np.ndarray:
+        """The next chunk's draws (``(c, 6)``); the one after is started."""
+        noise = self.pending.result() if self.pending is not None else np.zeros((0, 6))
+        self.pending = self._submit(CHUNK_TICKS)
+        return noise
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _track(tracker: CollisionTracker, chunk: np.ndarray) -> None:
-    norms = np.empty((3, len(chunk)))
-    _tracked_columns(chunk, _C["mea_Fx_N"], _C["des_vx_mps"], _C["true_Fx_N"], norms)
+_T = {name: i for i, name in enumerate(TRACK_ROWS)}
+
+
+def _track(tracker: CollisionTracker, x: np.ndarray) -> None:
+    """Feed the tracker one chunk of :data:`~spacehil.loop.TRACK_ROWS` rows."""
     tracker.update(
-        chunk[:, _C["t_s"]],
-        chunk[:, _C["in_contact"]],
-        norms[0],
-        norms[1],
-        norms[2],
-        chunk[:, _C["k_hat_N_per_m"]],
-        chunk[:, _C["c_hat_Ns_per_m"]],
-        chunk[:, _C["id_updated"]],
+        x[_T["t_s"]],
+        x[_T["in_contact"]],
+        x[_T["F_mea_norm_N"]],
+        x[_T["v_des_norm_mps"]],
+        x[_T["F_true_norm_N"]],
+        x[_T["k_hat_N_per_m"]],
+        x[_T["c_hat_Ns_per_m"]],
+        x[_T["id_updated"]],
     )
 
 
 class _EnergyEnds:
-    """First and last port/kinetic energies of a run, chunk by chunk."""
+    """First and last port/kinetic energies of a run, chunk by chunk (track rows)."""
 
     def __init__(self):
         self.ke0 = self.ke1 = self.e1 = None
         self.n_rows = 0  # rows seen (the last one is the final energies' tick)
 
-    def update(self, chunk: np.ndarray) -> None:
-        self.n_rows += len(chunk)
-        if len(chunk):
+    def update(self, x: np.ndarray) -> None:
+        n = x.shape[1]
+        self.n_rows += n
+        if n:
+            ke, e = x[_T["kinetic_energy_J"]], x[_T["E_port_J"]]
             if self.ke0 is None:
-                self.ke0 = float(chunk[0, _C["kinetic_energy_J"]])
-            self.ke1 = float(chunk[-1, _C["kinetic_energy_J"]])
-            self.e1 = float(chunk[-1, _C["E_port_J"]])
+                self.ke0 = float(ke[0])
+            self.ke1 = float(ke[-1])
+            self.e1 = float(e[-1])
 
 
 class _ParquetStream:

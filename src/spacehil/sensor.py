@@ -103,10 +103,19 @@ def sensor_measure(
             z = s
         elif z < -s:
             z = -s
-        qj = quantum[j]
-        if qj > 0.0 and math.isfinite(z):
-            # np.floor stays a float (math.floor would go through int64 and
-            # overflow for huge values)
-            z = qj * np.floor(z / qj + 0.5)
         out[j] = z
+    # quantisation in its own loop, entered only if a channel has a quantum
+    # (folded into the loop above, its divisions were speculated every tick)
+    quantised = False
+    for j in range(6):
+        if quantum[j] > 0.0:
+            quantised = True
+    if quantised:
+        for j in range(6):
+            qj = quantum[j]
+            z = out[j]
+            if qj > 0.0 and math.isfinite(z):
+                # np.floor stays a float (math.floor would go through int64 and
+                # overflow for huge values)
+                out[j] = qj * np.floor(z / qj + 0.5)
     return old
