@@ -52,6 +52,17 @@ def _run_one(args: tuple[dict, bool]) -> dict:
         return {"scenario": data, "status": "fault", "fault": str(exc), "ticks": 0}
 
 
+def _load_kernels(data: dict) -> None:
+    """Load (or compile) the compiled tick in this process with a two-tick run."""
+    from .runner import run
+
+    sc = scenario_from_dict(data)
+    try:
+        run(sc.with_updates(duration_s=2 * sc.sample_time_s), truth=False, log="none")
+    except RunFault:  # the batch reports it for that scenario
+        pass
+
+
 def run_batch(
     scenarios: Iterable[Scenario],
     *,
@@ -91,6 +102,8 @@ def run_batch(
                 progress(i + 1, total)
         return out
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+    if ctx is not None:
+        _load_kernels(items[0][0])  # once here: the forked workers inherit them
     chunksize = max(1, min(16, total // (4 * n_workers)))
     with ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx) as pool:
         for i, summary in enumerate(pool.map(_run_one, items, chunksize=chunksize)):

@@ -95,8 +95,10 @@ __all__ = [
 ]
 
 BODY_STATE_SIZE = 13
-TARGET = 0
-SERVICER = 1
+#: body indices (numpy ints: numba would type plain ints as literals and
+#: compile every callee once per body)
+TARGET = np.int64(0)
+SERVICER = np.int64(1)
 SYMPLECTIC_EULER = 0
 RK4 = 1
 

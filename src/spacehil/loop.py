@@ -25,7 +25,9 @@ One tick ``k`` (time ``t = k T``; time is an integer tick, never accumulated):
 
 Every function here is numba-compiled and real-time safe: it works on the
 preallocated arrays of :class:`~spacehil.model.Model` and
-:class:`~spacehil.model.Data` and allocates nothing. Faults stop the run with a
+:class:`~spacehil.model.Data` and allocates nothing. ``tick`` and its two
+halves are inlined by numba into the loops that call them (typed there, not
+compiled on their own: the first run compiles about a third faster). Faults stop the run with a
 status code (``STATUS_*``); the Python runner turns that into a typed error
 that carries everything computed so far.
 """
@@ -171,34 +173,37 @@ def col(name: str) -> int:
     return _IDX[name]
 
 
-C_T = _IDX["t_s"]
-C_DES = _IDX["des_x_m"]
-C_ACT = _IDX["act_x_m"]
-C_TRUE = _IDX["true_Fx_N"]
-C_MEA = _IDX["mea_Fx_N"]
-C_COMP = _IDX["comp_Fx_N"]
-C_PEN = _IDX["penetration_m"]
-C_CONTACT = _IDX["in_contact"]
-C_E = _IDX["E_port_J"]
-C_E_ACT = _IDX["E_port_act_J"]
-C_KE = _IDX["kinetic_energy_J"]
-C_Q = _IDX["q1_rad"]
-C_QCMD = _IDX["q1_cmd_rad"]
-C_LEAD = _IDX["lead_Fx_N"]
-C_KHAT = _IDX["k_hat_N_per_m"]
-C_CHAT = _IDX["c_hat_Ns_per_m"]
-C_CUSED = _IDX["c_used_Ns_per_m"]
-C_IDUPD = _IDX["id_updated"]
-C_EOBS = _IDX["E_obs_J"]
-C_DEF = _IDX["pc_deficit_J"]
-C_EPC = _IDX["E_pc_J"]
-C_PCD = _IDX["pc_damping_Ns_per_m"]
-C_PCB = _IDX["pc_at_bound"]
-C_PCF = _IDX["pc_Fx_N"]
+# column indices as numpy ints: numba types a plain int global as a literal and
+# compiles a callee once per value (np.int64 is typed int64)
+C_T = np.int64(_IDX["t_s"])
+C_DES = np.int64(_IDX["des_x_m"])
+C_ACT = np.int64(_IDX["act_x_m"])
+C_TRUE = np.int64(_IDX["true_Fx_N"])
+C_MEA = np.int64(_IDX["mea_Fx_N"])
+C_COMP = np.int64(_IDX["comp_Fx_N"])
+C_PEN = np.int64(_IDX["penetration_m"])
+C_CONTACT = np.int64(_IDX["in_contact"])
+C_E = np.int64(_IDX["E_port_J"])
+C_E_ACT = np.int64(_IDX["E_port_act_J"])
+C_KE = np.int64(_IDX["kinetic_energy_J"])
+C_Q = np.int64(_IDX["q1_rad"])
+C_QCMD = np.int64(_IDX["q1_cmd_rad"])
+C_LEAD = np.int64(_IDX["lead_Fx_N"])
+C_KHAT = np.int64(_IDX["k_hat_N_per_m"])
+C_CHAT = np.int64(_IDX["c_hat_Ns_per_m"])
+C_CUSED = np.int64(_IDX["c_used_Ns_per_m"])
+C_IDUPD = np.int64(_IDX["id_updated"])
+C_EOBS = np.int64(_IDX["E_obs_J"])
+C_DEF = np.int64(_IDX["pc_deficit_J"])
+C_EPC = np.int64(_IDX["E_pc_J"])
+C_PCD = np.int64(_IDX["pc_damping_Ns_per_m"])
+C_PCB = np.int64(_IDX["pc_at_bound"])
+C_PCF = np.int64(_IDX["pc_Fx_N"])
 
 
 @kernel
 def _write_pose_twist(log, i, c0, R, p, v, w):
+    """Log a pose (position, quaternion) and twist at columns ``c0 .. c0 + 12``."""
     q = mat_to_quat(R)
     log[i, c0 + 0] = p[0]
     log[i, c0 + 1] = p[1]
@@ -278,11 +283,13 @@ def command_from_pose(m, d, R_S_tool, p_S_tool):
     # nearest solution); otherwise all branches and the nearest one
     b = d.ints[I_BRANCH]
     fast = False
-    if b >= 0 and ik_branch(m.dh, R_lab_ee, p_b_ee, d.q_cmd, b, d.q_sel) == 1:
+    # (row 0 of the all-branch scratch: the same argument type as in ik_all, so
+    # ik_branch compiles once)
+    if b >= 0 and ik_branch(m.dh, R_lab_ee, p_b_ee, d.q_cmd, b, d.ik_q[0]) == 1:
         fast = True
         for j in range(6):
             lo, hi = m.q_limits[j, 0], m.q_limits[j, 1]
-            v, inside = nearest_in_limits(d.q_sel[j], d.q_cmd[j], lo, hi)
+            v, inside = nearest_in_limits(d.ik_q[0, j], d.q_cmd[j], lo, hi)
             d.q_sel[j] = v
             if not inside or abs(v - d.q_cmd[j]) > IK_FAST_PATH_MAX_STEP:
                 fast = False
@@ -406,7 +413,7 @@ def _preroll(M, D, n_warm):
     return STATUS_OK
 
 
-@kernel
+@kernel(inline="always")
 def facility_step(m, d, noise, log, i):
     """Step 1, the simulated facility: robot response, contact, F/T sensor.
 
@@ -453,7 +460,7 @@ def facility_step(m, d, noise, log, i):
     return R_act, p_act, v_act, w_act
 
 
-@kernel
+@kernel(inline="always")
 def controller_step(m, d, R_act, p_act, v_act, w_act, log, i):
     """Steps 2-7, what the real-time controller computes every sample.
 
@@ -567,7 +574,7 @@ def controller_step(m, d, R_act, p_act, v_act, w_act, log, i):
     return st
 
 
-@kernel
+@kernel(inline="always")
 def tick(m, d, noise, log, i):
     """One simulated HIL tick: facility (step 1), controller (steps 2-7), command sent.
 
@@ -627,8 +634,8 @@ def run_ticks(m, d, noise: np.ndarray, log: np.ndarray, track: np.ndarray | None
     get); a ``log`` of one row is a scratch row every tick overwrites (when
     only ``track`` is wanted: sweeps). Stops at the first fault. Returns the
     number of ticks completed; the fault (if any) is in ``d.ints[I_STATUS]``.
-    ``track``, if given, ``(len(TRACK_ROWS), len(noise))``, receives the
-    collision tracker's inputs of each tick, contiguous (cheaper than reading
+    ``track``, if given, ``(len(noise), len(TRACK_ROWS))``, receives the
+    collision tracker's inputs of each tick, compactly (cheaper than reading
     strided log columns later).
     """
     if log.shape[0] < len(noise) and log.shape[0] != 1:
@@ -636,7 +643,7 @@ def run_ticks(m, d, noise: np.ndarray, log: np.ndarray, track: np.ndarray | None
             f"log has {log.shape[0]} rows for {len(noise)} ticks (needs that many, or 1)"
         )
     if track is None:
-        track = np.empty((len(TRACK_ROWS), len(noise)))
+        track = np.empty((len(noise), len(TRACK_ROWS)))
     return int(_run_ticks(m.arr, d.arr, noise, log, _TRACK_COLS, track))
 
 
@@ -654,13 +661,13 @@ _N_PLAIN = len(TRACK_PLAIN)
 
 @kernel
 def _track_row(log, r, cols, track, i):
-    """Copy log row ``r``'s tracked columns into ``track[:, i]`` (the row is still in cache)."""
+    """Copy log row ``r``'s tracked columns into ``track[i]`` (the row is still in cache)."""
     for k in range(_N_PLAIN):
-        track[k, i] = log[r, cols[k]]
+        track[i, k] = log[r, cols[k]]
     for k in range(_N_PLAIN, cols.shape[0]):
         c = cols[k]
         x, y, z = log[r, c], log[r, c + 1], log[r, c + 2]
-        track[k, i] = math.sqrt(x * x + y * y + z * z)
+        track[i, k] = math.sqrt(x * x + y * y + z * z)
 
 
 @kernel

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
 import sys
 import threading
 import time
@@ -28,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__
+from ._compile import start_side_compile
 from .compensation import get_strategy
 from .config import Scenario, load_scenario
 from .errors import ConfigError, RunFault
@@ -170,7 +172,15 @@ def run(
         )
     m = build_model(sc)
     d = make_data(sc, m)
+    # first run after an install: a second process compiles the pre-roll and
+    # the truth while this one compiles the loop (spacehil._compile)
+    side = start_side_compile(sc.model_dump_json()) if truth is True else None
     notice = _compile_notice(quiet)
+    if side is not None or notice is not None:  # compile (or load) the loop now
+        run_ticks(m, make_data(sc, m), np.zeros((0, 6)), np.empty((0, N_COLUMNS)),
+                  np.empty((0, len(TRACK_ROWS))))  # fmt: skip
+        if notice is not None:
+            notice.cancel()
     st = preroll(m, d, preroll_ticks(sc))
     t_wall = time.perf_counter()
     if st != 0:
@@ -192,22 +202,19 @@ def run(
     tracker = CollisionTracker(sc.detection.force_off_N, _v0(sc))
     ends = _EnergyEnds()
     noise_ahead = _NoiseAhead(np.random.default_rng(sc.seed), n)
-    track = np.empty((len(TRACK_ROWS), min(CHUNK_TICKS, n)))
+    track = np.empty((min(CHUNK_TICKS, n), len(TRACK_ROWS)))
     done = 0
     fault = 0
-    if notice is not None:  # the first chunk compiles run_ticks (if not cached)
-        run_ticks(m, make_data(sc, m), np.zeros((0, 6)), buf[:0], track[:, :0])
-        notice.cancel()
     try:
         while done < n:
             noise = noise_ahead.next()  # and the next chunk's is drawn meanwhile
             c = len(noise)
             rows = buf if log == "none" else buf[:c] if streamed else buf[done : done + c]
-            k = int(run_ticks(m, d, noise, rows, track[:, :c]))
+            k = int(run_ticks(m, d, noise, rows, track[:c]))
             fault = int(d.ints[I_STATUS]) if k < c else 0
             r = k + (1 if fault else 0)
-            _track(tracker, track[:, :r])
-            ends.update(track[:, :r])
+            _track(tracker, track[:r])
+            ends.update(track[:r])
             if writer is not None:
                 writer.write(rows[:r])
             done += k
@@ -229,6 +236,11 @@ def run(
     if isinstance(truth, TruthResult):
         tr = truth
     elif truth:
+        if side is not None:  # it is compiling the truth's kernels: let it finish
+            try:
+                side.wait(timeout=300)
+            except subprocess.TimeoutExpired:  # pragma: no cover - compile here instead
+                side.kill()
         tr = simulate_scenario_truth(sc, m)
     summary = summarize(sc, tracker, ends, tr, d, fault, done, loop_wall)
     if writer is not None:
@@ -286,14 +298,14 @@ _T = {name: i for i, name in enumerate(TRACK_ROWS)}
 def _track(tracker: CollisionTracker, x: np.ndarray) -> None:
     """Feed the tracker one chunk of :data:`~spacehil.loop.TRACK_ROWS` rows."""
     tracker.update(
-        x[_T["t_s"]],
-        x[_T["in_contact"]],
-        x[_T["F_mea_norm_N"]],
-        x[_T["v_des_norm_mps"]],
-        x[_T["F_true_norm_N"]],
-        x[_T["k_hat_N_per_m"]],
-        x[_T["c_hat_Ns_per_m"]],
-        x[_T["id_updated"]],
+        x[:, _T["t_s"]],
+        x[:, _T["in_contact"]],
+        x[:, _T["F_mea_norm_N"]],
+        x[:, _T["v_des_norm_mps"]],
+        x[:, _T["F_true_norm_N"]],
+        x[:, _T["k_hat_N_per_m"]],
+        x[:, _T["c_hat_Ns_per_m"]],
+        x[:, _T["id_updated"]],
     )
 
 
@@ -305,10 +317,10 @@ class _EnergyEnds:
         self.n_rows = 0  # rows seen (the last one is the final energies' tick)
 
     def update(self, x: np.ndarray) -> None:
-        n = x.shape[1]
+        n = x.shape[0]
         self.n_rows += n
         if n:
-            ke, e = x[_T["kinetic_energy_J"]], x[_T["E_port_J"]]
+            ke, e = x[:, _T["kinetic_energy_J"]], x[:, _T["E_port_J"]]
             if self.ke0 is None:
                 self.ke0 = float(ke[0])
             self.ke1 = float(ke[-1])

@@ -1,0 +1,71 @@
+"""The first run after an install compiles on two cores.
+
+Numba compiles one function at a time, in the process that first calls it,
+and caches the result on disk. A cold :func:`spacehil.run` needs three
+compiled trees: the tick loop (``loop._run_ticks``), the pre-roll
+(``loop._preroll``, whose IK and rail share the tick's) and the ground
+truth's right-hand side. When the tick loop has no valid cache entry,
+:func:`start_side_compile` starts a second Python process that compiles the
+pre-roll and the truth while this one compiles the loop; whichever finishes
+a shared function first writes it to the cache and the other loads it.
+
+Nothing depends on the side process: if it fails or is slow, this process
+compiles whatever is still missing itself (numba's cache files are written
+atomically, so a half-written entry is never read). Not real-time code.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+__all__ = ["start_side_compile", "is_cold"]
+
+_ENV = "SPACEHIL_SIDE_COMPILE_SCENARIO"
+
+
+def is_cold() -> bool:
+    """True if the tick loop has no valid cache entry (it will be compiled)."""
+    if os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
+        return False
+    try:
+        from .loop import _run_ticks
+
+        return not _run_ticks._cache._cache_file._load_index()
+    except Exception:  # pragma: no cover - numba internals moved: do without
+        return False
+
+
+def start_side_compile(scenario_json: str) -> subprocess.Popen | None:
+    """Start compiling the pre-roll and the ground truth in a second process.
+
+    Only when the cache is cold and this is not already a side process.
+    Returns the process (wait for it before the truth is needed) or None.
+    """
+    if os.environ.get(_ENV) is not None or not is_cold():
+        return None
+    env = {**os.environ, _ENV: scenario_json}
+    try:
+        return subprocess.Popen(
+            [sys.executable, "-c", "from spacehil._compile import _side; _side()"],
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    except OSError:  # pragma: no cover - cannot start a process: compile here
+        return None
+
+
+def _side() -> None:
+    """Entry of the side process: compile (and so cache) the pre-roll and the truth."""
+    from .config import Scenario
+    from .loop import preroll
+    from .model import build_model, make_data
+    from .runner import simulate_scenario_truth
+
+    sc = Scenario.model_validate_json(os.environ[_ENV])
+    m = build_model(sc)
+    preroll(m, make_data(sc, m), 2)
+    simulate_scenario_truth(sc.with_updates(duration_s=10 * sc.sample_time_s), m)
