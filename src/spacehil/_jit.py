@@ -23,8 +23,12 @@
   faster). Typing is unchanged (this is LLVM's ``alwaysinline``, not
   numba's IR-level ``inline="always"``), so compile time barely moves.
 
-``fastmath`` is deliberately off: the kernels rely on ``isfinite`` checks
-to catch faults, which ``fastmath``'s no-NaN assumption would delete.
+* ``fastmath={"contract"}``: the one fast-math flag that is on. It lets
+  LLVM fuse ``a * b + c`` into a fused multiply-add (one rounding instead
+  of two, half the latency of a dependent chain: the polynomials, the
+  matrix products); the tick ran about 17 % faster. The other flags stay
+  off: the kernels rely on ``isfinite`` checks to catch faults, which the
+  no-NaN/no-inf assumptions would delete, and on IEEE signed zeros.
 
 Set ``NUMBA_DISABLE_JIT=1`` to run the same kernels as plain Python.
 """
@@ -35,7 +39,14 @@ from numba import njit
 
 __all__ = ["kernel"]
 
-_OPTIONS = dict(cache=True, error_model="numpy", nogil=True, _nrt=False, forceinline=True)
+_OPTIONS = dict(
+    cache=True,
+    error_model="numpy",
+    nogil=True,
+    _nrt=False,
+    forceinline=True,
+    fastmath={"contract"},
+)
 
 
 def kernel(fn=None, **options):

@@ -123,10 +123,24 @@ def _energy(plt, res, s, t, has_truth, out, paths):
     plt.close(fig)
 
 
+def _warm_up(plt) -> None:
+    """Draw and save one small throw-away figure: matplotlib's first figure
+    (font cache, text layout, PNG writer) costs a third more than the next,
+    and the worker has the time while the run is simulated."""
+    import io
+
+    fig, ax = plt.subplots(figsize=(2, 1))
+    ax.plot([0.0, 1.0], [0.0, 1.0], **_DES)
+    ax.set_title("warm-up")
+    ax.legend(fontsize=8)
+    fig.savefig(io.BytesIO(), format="png", dpi=50)
+    plt.close(fig)
+
+
 def _plot_worker(conn, which) -> None:
     """Child process: import matplotlib, then plot each result directory it is sent."""
     try:
-        _plt()
+        _warm_up(_plt())
         while True:
             path = conn.recv()
             if path is None:
@@ -152,7 +166,7 @@ class PlotProcess:
     available it plots in this process.
     """
 
-    SPLIT = ((0, 1, 2),)
+    SPLIT = ((0, 1), (2,))
 
     def __init__(self):
         self._workers = []

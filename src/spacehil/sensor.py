@@ -50,6 +50,14 @@ def foh_lag_coefficients(time_constant_s: float, dt: float) -> tuple[float, floa
     return a, 1.0 - (1.0 - a) * time_constant_s / dt
 
 
+#: Lag states below this are set to zero. A lag that decays toward a zero
+#: input (a wrench channel out of contact) would otherwise settle on the
+#: smallest subnormal number (``a > 1/2`` rounds ``a y`` up to it) and stay
+#: there, and arithmetic on subnormals is a microcode assist on x86: it made
+#: this block a tenth of the whole tick. Far below anything a sensor resolves.
+FLUSH_TO_ZERO = 1e-280
+
+
 @kernel
 def sensor_measure(
     w_true, buf, head, filt, u_prev, a, c1, noise, sigma, bias, saturation, quantum, out, n=-1
@@ -93,6 +101,8 @@ def sensor_measure(
     for j in range(6):
         u = buf[old, j]
         y = a * filt[j] + (1.0 - a) * u_prev[j] + c1 * (u - u_prev[j])
+        if abs(y) < FLUSH_TO_ZERO:
+            y = 0.0
         u_prev[j] = u
         filt[j] = y
         z = y + bias[j] + sigma[j] * noise[j]
