@@ -296,3 +296,24 @@ def test_order_bias_noise_then_saturation_then_quantisation():
     out = s.step((80.0, -80.0, 0.0, 0.0, 0.0, 0.0), noise=np.array([0, 0, 4.0, 0, 0, 0]))
     # 80 + 30 = 110 -> 100 -> 98 (nearest multiple of 7); -80 + 30 = -50 -> -49; 34 -> 35
     assert np.allclose(out[:3], [98.0, -49.0, 35.0], atol=1e-12), f"processing order {out[:3]}"
+
+
+def test_a_lag_decaying_to_zero_input_reaches_zero_not_a_subnormal():
+    """Out of contact the true wrench is exactly 0 and the lag decays toward
+    it. Without the flush its state settles on the smallest subnormal (for
+    a = exp(-T/tau) > 1/2 the product a*y rounds back up to it) and stays
+    there, which costs a microcode assist per operation; with the flush it
+    becomes exactly 0, and the output is exactly 0 from then on."""
+    s = Sensor(tau=0.002)
+    assert s.a > 0.5
+    s.run([(150.0, 0.0, 0.0, 0.0, 2.0, -3.0)] * 50)
+    tiny = np.finfo(float).tiny
+    for _ in range(3000):
+        s.step(ZERO6)
+        assert not np.any((s.filt != 0.0) & (np.abs(s.filt) < tiny)), s.filt
+    assert np.all(s.filt == 0.0) and np.all(s.out == 0.0)
+    # the same recursion without the flush does sit on a subnormal
+    y = 150.0
+    for _ in range(3000):
+        y = s.a * y
+    assert 0.0 < y < tiny
