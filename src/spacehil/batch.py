@@ -52,6 +52,13 @@ def _run_one(args: tuple[dict, bool]) -> dict:
         return {"scenario": data, "status": "fault", "fault": str(exc), "ticks": 0}
 
 
+def _worker_init() -> None:
+    """In each worker: every core runs a loop, so no thread draws noise ahead."""
+    from . import runner
+
+    runner.DRAW_NOISE_AHEAD = False
+
+
 def _load_kernels(data: dict) -> None:
     """Load (or compile) the compiled tick in this process with a two-tick run."""
     from .runner import run
@@ -105,7 +112,9 @@ def run_batch(
     if ctx is not None:
         _load_kernels(items[0][0])  # once here: the forked workers inherit them
     chunksize = max(1, min(16, total // (4 * n_workers)))
-    with ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx) as pool:
+    with ProcessPoolExecutor(
+        max_workers=n_workers, mp_context=ctx, initializer=_worker_init
+    ) as pool:
         for i, summary in enumerate(pool.map(_run_one, items, chunksize=chunksize)):
             out.append(summary)
             if progress:

@@ -634,16 +634,16 @@ def run_ticks(m, d, noise: np.ndarray, log: np.ndarray, track: np.ndarray | None
     get); a ``log`` of one row is a scratch row every tick overwrites (when
     only ``track`` is wanted: sweeps). Stops at the first fault. Returns the
     number of ticks completed; the fault (if any) is in ``d.ints[I_STATUS]``.
-    ``track``, if given, ``(len(noise), len(TRACK_ROWS))``, receives the
-    collision tracker's inputs of each tick, compactly (cheaper than reading
-    strided log columns later).
+    ``track``, if given, ``(len(TRACK_ROWS), len(noise))``, receives the
+    collision tracker's inputs of each tick as contiguous rows (cheaper than
+    reading strided log columns later).
     """
     if log.shape[0] < len(noise) and log.shape[0] != 1:
         raise ValueError(
             f"log has {log.shape[0]} rows for {len(noise)} ticks (needs that many, or 1)"
         )
     if track is None:
-        track = np.empty((len(noise), len(TRACK_ROWS)))
+        track = np.empty((len(TRACK_ROWS), len(noise)))
     return int(_run_ticks(m.arr, d.arr, noise, log, _TRACK_COLS, track))
 
 
@@ -661,13 +661,13 @@ _N_PLAIN = len(TRACK_PLAIN)
 
 @kernel
 def _track_row(log, r, cols, track, i):
-    """Copy log row ``r``'s tracked columns into ``track[i]`` (the row is still in cache)."""
+    """Copy log row ``r``'s tracked columns into ``track[:, i]`` (the row is still in cache)."""
     for k in range(_N_PLAIN):
-        track[i, k] = log[r, cols[k]]
+        track[k, i] = log[r, cols[k]]
     for k in range(_N_PLAIN, cols.shape[0]):
         c = cols[k]
         x, y, z = log[r, c], log[r, c + 1], log[r, c + 2]
-        track[i, k] = math.sqrt(x * x + y * y + z * z)
+        track[k, i] = math.sqrt(x * x + y * y + z * z)
 
 
 @kernel

@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._jit import kernel
+
 __all__ = [
     "CollisionTracker",
     "find_collisions",
@@ -64,6 +66,33 @@ def _finite_max(x: np.ndarray) -> float:
     return float(x[ok].max()) if ok.any() else -np.inf
 
 
+@kernel
+def _scan_gate(in_contact, fmag, force_off, was_in, last_free, ev):
+    """One pass over a chunk: the gate's transitions and the last free-flight tick.
+
+    ``ev[:n]`` (returned ``n``) are the transitions in order, coded
+    ``2 i + 1`` for a contact start at ``i`` and ``2 i`` for an end;
+    ``last_free[i]`` is the last index ``<= i`` with ``fmag < force_off``
+    (-1 if none in this chunk).
+    """
+    n_ev = 0
+    prev = was_in
+    lf = -1
+    for i in range(in_contact.shape[0]):
+        c = in_contact[i] > 0.5
+        if c and not prev:
+            ev[n_ev] = 2 * i + 1
+            n_ev += 1
+        elif prev and not c:
+            ev[n_ev] = 2 * i
+            n_ev += 1
+        prev = c
+        if fmag[i] < force_off:
+            lf = i
+        last_free[i] = lf
+    return n_ev
+
+
 class CollisionTracker:
     """Collisions of a run, fed chunk by chunk (the definitions of the module docstring).
 
@@ -93,21 +122,18 @@ class CollisionTracker:
         n = len(t_s)
         if n == 0:
             return
-        c = np.asarray(in_contact) > 0.5
-        fmag = np.asarray(fmag)
+        in_contact = np.ascontiguousarray(in_contact, dtype=np.float64)
+        fmag = np.ascontiguousarray(fmag, dtype=np.float64)
         speed = np.asarray(speed)
-        prev = np.concatenate([[self._in], c[:-1]])
-        starts = np.flatnonzero(c & ~prev)
-        ends = np.flatnonzero(~c & prev)
-        free = fmag < self.force_off_N
-        idx = np.where(free, np.arange(n), -1)
-        last_free = np.maximum.accumulate(idx)
+        last_free = np.empty(n, dtype=np.int64)
+        ev = np.empty(n, dtype=np.int64)
+        n_ev = _scan_gate(in_contact, fmag, self.force_off_N, self._in, last_free, ev)
         if updated is not None:
             upd = np.asarray(updated) > 0.5
-            self.n_updates += int(upd.sum())
+            self.n_updates += int(np.count_nonzero(upd))
             if c_hat is not None:
-                self.n_negative += int((upd & (np.asarray(c_hat) < 0.0)).sum())
-        events = sorted([(int(i), 1) for i in starts] + [(int(i), 0) for i in ends])
+                self.n_negative += int(np.count_nonzero(upd & (np.asarray(c_hat) < 0.0)))
+        events = [(int(e >> 1), int(e & 1)) for e in ev[:n_ev]]
         seg_start = 0
         for i, is_start in events:
             if is_start:
@@ -144,7 +170,7 @@ class CollisionTracker:
             self._peaks(fmag, ftrue, seg_start, n)
         if last_free[-1] >= 0:
             self._free_speed = float(speed[last_free[-1]])
-        self._in = bool(c[-1])
+        self._in = bool(in_contact[-1] > 0.5)
         self._n += n
 
     def _peaks(self, fmag, ftrue, a, b):

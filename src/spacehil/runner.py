@@ -178,7 +178,7 @@ def run(
     notice = _compile_notice(quiet)
     if side is not None or notice is not None:  # compile (or load) the loop now
         run_ticks(m, make_data(sc, m), np.zeros((0, 6)), np.empty((0, N_COLUMNS)),
-                  np.empty((0, len(TRACK_ROWS))))  # fmt: skip
+                  np.empty((len(TRACK_ROWS), 0)))  # fmt: skip
         if notice is not None:
             notice.cancel()
     st = preroll(m, d, preroll_ticks(sc))
@@ -202,7 +202,6 @@ def run(
     tracker = CollisionTracker(sc.detection.force_off_N, _v0(sc))
     ends = _EnergyEnds()
     noise_ahead = _NoiseAhead(np.random.default_rng(sc.seed), n)
-    track = np.empty((min(CHUNK_TICKS, n), len(TRACK_ROWS)))
     done = 0
     fault = 0
     try:
@@ -210,11 +209,12 @@ def run(
             noise = noise_ahead.next()  # and the next chunk's is drawn meanwhile
             c = len(noise)
             rows = buf if log == "none" else buf[:c] if streamed else buf[done : done + c]
-            k = int(run_ticks(m, d, noise, rows, track[:c]))
+            track = np.empty((len(TRACK_ROWS), c))  # contiguous rows for the tracker
+            k = int(run_ticks(m, d, noise, rows, track))
             fault = int(d.ints[I_STATUS]) if k < c else 0
             r = k + (1 if fault else 0)
-            _track(tracker, track[:r])
-            ends.update(track[:r])
+            _track(tracker, track[:, :r])
+            ends.update(track[:, :r])
             if writer is not None:
                 writer.write(rows[:r])
             done += k
@@ -259,9 +259,15 @@ def run(
 _C = {name: i for i, name in enumerate(COLUMNS)}
 
 
+#: Draw the sensor noise in a thread beside the loop (single runs: the second
+#: core is free). Batch workers set it False: there every core runs a loop.
+DRAW_NOISE_AHEAD = True
+
+
 class _NoiseAhead:
-    """The sensor's standard normal draws, chunk by chunk, each drawn in a thread
-    while the compiled loop runs the previous one (both release the GIL).
+    """The sensor's standard normal draws, chunk by chunk; with
+    :data:`DRAW_NOISE_AHEAD` each is drawn in a thread while the compiled loop
+    runs the previous one (both release the GIL).
 
     The draws are the same, in the same order, as one ``rng.standard_normal``
     per chunk in sequence. The first chunk is short so the loop starts at once.
@@ -270,26 +276,38 @@ class _NoiseAhead:
     FIRST = 1024
 
     def __init__(self, rng: np.random.Generator, n: int):
-        from concurrent.futures import ThreadPoolExecutor
-
         self.rng = rng
         self.left = n
-        self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="spacehil-noise")
+        self.pool = None
+        if DRAW_NOISE_AHEAD:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="spacehil-noise")
         self.pending = self._submit(min(self.FIRST, CHUNK_TICKS))
+
+    def _draw(self, size: int) -> np.ndarray:
+        return self.rng.standard_normal((size, 6))
 
     def _submit(self, size: int):
         size = min(size, self.left)
         self.left -= size
-        return self.pool.submit(self.rng.standard_normal, (size, 6)) if size > 0 else None
+        if size <= 0:
+            return None
+        return self.pool.submit(self._draw, size) if self.pool is not None else size
 
     def next(self) -> np.ndarray:
         """The next chunk's draws (``(c, 6)``); the one after is started."""
-        noise = self.pending.result() if self.pending is not None else np.zeros((0, 6))
+        p = self.pending
+        if p is None:
+            noise = np.zeros((0, 6))
+        else:
+            noise = p.result() if self.pool is not None else self._draw(p)
         self.pending = self._submit(CHUNK_TICKS)
         return noise
 
     def close(self) -> None:
-        self.pool.shutdown(wait=True, cancel_futures=True)
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
 
 
 _T = {name: i for i, name in enumerate(TRACK_ROWS)}
@@ -298,14 +316,14 @@ _T = {name: i for i, name in enumerate(TRACK_ROWS)}
 def _track(tracker: CollisionTracker, x: np.ndarray) -> None:
     """Feed the tracker one chunk of :data:`~spacehil.loop.TRACK_ROWS` rows."""
     tracker.update(
-        x[:, _T["t_s"]],
-        x[:, _T["in_contact"]],
-        x[:, _T["F_mea_norm_N"]],
-        x[:, _T["v_des_norm_mps"]],
-        x[:, _T["F_true_norm_N"]],
-        x[:, _T["k_hat_N_per_m"]],
-        x[:, _T["c_hat_Ns_per_m"]],
-        x[:, _T["id_updated"]],
+        x[_T["t_s"]],
+        x[_T["in_contact"]],
+        x[_T["F_mea_norm_N"]],
+        x[_T["v_des_norm_mps"]],
+        x[_T["F_true_norm_N"]],
+        x[_T["k_hat_N_per_m"]],
+        x[_T["c_hat_Ns_per_m"]],
+        x[_T["id_updated"]],
     )
 
 
@@ -317,10 +335,10 @@ class _EnergyEnds:
         self.n_rows = 0  # rows seen (the last one is the final energies' tick)
 
     def update(self, x: np.ndarray) -> None:
-        n = x.shape[0]
+        n = x.shape[1]
         self.n_rows += n
         if n:
-            ke, e = x[:, _T["kinetic_energy_J"]], x[:, _T["E_port_J"]]
+            ke, e = x[_T["kinetic_energy_J"]], x[_T["E_port_J"]]
             if self.ke0 is None:
                 self.ke0 = float(ke[0])
             self.ke1 = float(ke[-1])
