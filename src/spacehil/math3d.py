@@ -264,7 +264,8 @@ def mat_to_quat(R):
         z = 0.25 * s
     if w < 0.0:
         w, x, y, z = -w, -x, -y, -z
-    return quat_normalize((w, x, y, z))
+    # unit to rounding for a rotation matrix: a Newton step, no sqrt/division
+    return quat_renormalize((w, x, y, z))
 
 
 @kernel
@@ -288,6 +289,12 @@ def quat_exp(phi):
     calls per step.
     """
     a2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+    if a2 < 1e-8:
+        # |phi| < 1e-4 (a satellite turning below 0.1 rad/s at 1 kHz, the usual
+        # case): the h^4 terms are below 3e-19, so two terms are exact to rounding
+        h2 = 0.25 * a2
+        return (1.0 - 0.5 * h2, (0.5 - h2 * _R12) * phi[0], (0.5 - h2 * _R12) * phi[1],
+                (0.5 - h2 * _R12) * phi[2])  # fmt: skip
     if a2 < 1e-4:
         h2 = 0.25 * a2  # (|phi|/2)^2
         # sin(h)/h and cos(h) as polynomials in h^2
