@@ -11,6 +11,7 @@ matplotlib while the run is being simulated. Not real-time safe.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 from pathlib import Path
 
 import numpy as np
@@ -137,8 +138,34 @@ def _warm_up(plt) -> None:
     plt.close(fig)
 
 
+def _plot_split(res, path, which) -> None:
+    """Plot ``which``: the last figure in a forked copy of this process (matplotlib
+    is imported once, the figures are drawn on two cores), the rest here."""
+    which = tuple(which)
+    if len(which) < 2 or not hasattr(os, "fork"):
+        plot_run(res, path, which)
+        return
+    pid = os.fork()
+    if pid == 0:  # the copy: draw the last figure, report by exit status
+        code = 1
+        try:
+            plot_run(res, path, which[-1:])
+            code = 0
+        finally:
+            os._exit(code)
+    plot_run(res, path, which[:-1])
+    _, status = os.waitpid(pid, 0)
+    if status != 0:
+        raise RuntimeError(f"plotting {PLOT_FILES[which[-1]]} failed (status {status})")
+
+
 def _plot_worker(conn, which) -> None:
     """Child process: import matplotlib, then plot each result directory it is sent."""
+    try:
+        # lower priority: the run it waits for keeps a core to itself
+        os.nice(10)
+    except (AttributeError, OSError):  # pragma: no cover - not POSIX
+        pass
     try:
         _warm_up(_plt())
         while True:
@@ -148,7 +175,7 @@ def _plot_worker(conn, which) -> None:
             try:
                 from .results import load_result
 
-                plot_run(load_result(path), path, which)
+                _plot_split(load_result(path), path, which)
                 conn.send(None)
             except Exception as exc:  # reported to the parent, which raises it
                 conn.send(f"{type(exc).__name__}: {exc}")
@@ -159,14 +186,15 @@ def _plot_worker(conn, which) -> None:
 class PlotProcess:
     """Plots a result directory in forked processes that imported matplotlib early.
 
-    One worker: on two cores it imports matplotlib beside the simulation.
+    One worker: on two cores it imports matplotlib beside the simulation (at
+    a lower priority), then draws the figures on two cores (it forks).
     ``plot(dir)`` hands the directory over, ``wait()`` blocks until the PNG
     files are written (raising ``RuntimeError`` with a worker's error if
     plotting failed), ``close()`` ends the processes. Where ``fork`` is not
     available it plots in this process.
     """
 
-    SPLIT = ((0, 1), (2,))
+    SPLIT = ((0, 1, 2),)
 
     def __init__(self):
         self._workers = []
