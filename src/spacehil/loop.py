@@ -461,14 +461,16 @@ def facility_step(m, d, noise, log, i):
 
 
 @kernel(inline="always")
-def controller_step(m, d, R_act, p_act, v_act, w_act, log, i):
+def controller_step(m, d, R_act, p_act, v_act, w_act, log, i, full=True):
     """Steps 2-7, what the real-time controller computes every sample.
 
     Inputs: the measured wrench ``d.w_mea`` and the measured tool state
     ``R_act, p_act, v_act, w_act`` (sensor frame, from the robot's joints).
     Output: the next joint + rail command in ``d.q_cmd`` (not yet sent).
-    Logs the controller's columns of row ``i``. Returns ``STATUS_OK`` or the
-    fault that stopped it before the command. Real-time safe.
+    Logs the controller's columns of row ``i`` (with ``full`` False, a
+    scratch row: the two poses are left out but for ``v_des``, which the
+    collision tracker reads). Returns ``STATUS_OK`` or the fault that stopped
+    it before the command. Real-time safe.
     """
     k = d.ints[I_TICK]
     dt = m.dt
@@ -513,8 +515,12 @@ def controller_step(m, d, R_act, p_act, v_act, w_act, log, i):
     d.floats[F_E_PORT] += (dot(F_c, v_des) + dot(M_c_tip, w_des)) * dt
     # log (state at tick k, before the dynamics step)
     log[i, C_T] = k * dt
-    _write_pose_twist(log, i, C_DES, R_des, p_des, v_des, w_des)
-    _write_pose_twist(log, i, C_ACT, R_act, p_act, v_act, w_act)
+    if full:
+        _write_pose_twist(log, i, C_DES, R_des, p_des, v_des, w_des)
+        _write_pose_twist(log, i, C_ACT, R_act, p_act, v_act, w_act)
+    else:  # a scratch row: of the poses only what the tracker reads (TRACK_ROWS)
+        for j in range(3):
+            log[i, C_DES + 7 + j] = v_des[j]
     for j in range(6):
         log[i, C_MEA + j] = d.w_mea[j]
         log[i, C_COMP + j] = d.w_comp[j]
@@ -575,7 +581,7 @@ def controller_step(m, d, R_act, p_act, v_act, w_act, log, i):
 
 
 @kernel(inline="always")
-def tick(m, d, noise, log, i):
+def tick(m, d, noise, log, i, full=True):
     """One simulated HIL tick: facility (step 1), controller (steps 2-7), command sent.
 
     Parameters
@@ -587,6 +593,8 @@ def tick(m, d, noise, log, i):
     log : (n, N_COLUMNS) array
         The log; row ``i`` is this tick's (written).
     i : int
+    full : bool
+        Log the whole row (False: a scratch row, see :func:`controller_step`).
 
     Returns
     -------
@@ -595,7 +603,7 @@ def tick(m, d, noise, log, i):
         Real-time safe.
     """
     R_act, p_act, v_act, w_act = facility_step(m, d, noise, log, i)
-    st = controller_step(m, d, R_act, p_act, v_act, w_act, log, i)
+    st = controller_step(m, d, R_act, p_act, v_act, w_act, log, i, full)
     if st != STATUS_OK:
         return st
     _push_command(m, d)  # the robot receives it (the facility's transport delay)
@@ -680,7 +688,7 @@ def _run_ticks(M, D, noise, log, cols, track):
     for i in range(n):
         r = i if keep else 0
         w = (noise[i, 0], noise[i, 1], noise[i, 2], noise[i, 3], noise[i, 4], noise[i, 5])
-        st = tick(m, d, w, log, r)
+        st = tick(m, d, w, log, r, keep)
         _track_row(log, r, cols, track, i)
         if st != STATUS_OK:
             d.ints[I_STATUS] = st
