@@ -22,7 +22,9 @@ run beside it, because a virtual machine's timings are noisy):
    floating-point operations per tick, counted per block from the kernels,
    divided by this machine's measured peak scalar FMA rate.
 6. **Start-up** (:func:`bench_startup`): wall time of ``spacehil run
-   scenarios/virtual_wall.toml`` as a subprocess, compiled code cached.
+   scenarios/virtual_wall.toml`` as a subprocess, compiled code cached; with
+   ``--cold`` also the first run after an install (:func:`bench_cold_start`:
+   an empty numba cache, so everything is compiled).
 7. **Memory of a 1-hour run** (:func:`bench_memory`, ``--memory`` only).
 
 Targets (:data:`TARGETS`) are shown with a pass/fail mark; a missed target
@@ -72,6 +74,7 @@ __all__ = [
     "peak_scalar_flops",
     "parallel_fma_scaling",
     "bench_startup",
+    "bench_cold_start",
     "bench_memory",
     "machine_info",
     "TARGETS",
@@ -806,6 +809,31 @@ def bench_startup(runs: int = 3, scenario: str | Path | None = None) -> dict:
     }
 
 
+def bench_cold_start(scenario: str | Path | None = None) -> dict:
+    """Wall time of the first ``spacehil run`` after an install: numba's cache empty.
+
+    ``NUMBA_CACHE_DIR`` points at an empty temporary folder, so every kernel is
+    compiled (and cached there, then thrown away); the user's cache is not
+    touched. Also checks that the command said it was compiling.
+    """
+    path = str(scenario or default_scenario())
+    cmd = _spacehil_command()
+    with tempfile.TemporaryDirectory(prefix="spacehil-cold-") as tmp:
+        env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tmp) / "numba-cache")}
+        t0 = time.perf_counter()
+        p = subprocess.run(
+            [*cmd, "run", path, "--out", str(Path(tmp) / "run")],
+            capture_output=True,
+            text=True,
+            cwd=tmp,
+            env=env,
+        )
+        dt = time.perf_counter() - t0
+    if p.returncode != 0:
+        raise RuntimeError(f"`spacehil run` failed ({p.returncode}): {p.stderr[-2000:]}")
+    return {"startup_cold_s": dt, "startup_cold_progress_message": "compiling" in p.stderr}
+
+
 _MEMORY_CHILD = """
 import json, sys, time
 import spacehil
@@ -937,6 +965,7 @@ TARGETS: tuple[tuple[str, str, float, str], ...] = (
     ("offline_ticks_per_s", ">=", 1e6, "≥ 1e6 /s, > MuJoCo"),
     ("batch_scenario_ticks_per_s", ">=", 2e6, "≥ 2e6 /s"),
     ("startup_warm_s", "<=", 3.0, "≤ 3 s"),
+    ("startup_cold_s", "<=", 30.0, "≤ 30 s"),
 )
 
 
@@ -956,6 +985,7 @@ def run_bench(
     memory: bool = False,
     scenario: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
+    cold: bool = False,
 ) -> dict:
     """Measure everything (module docstring) and return one flat dict (the JSON)."""
     say = progress or (lambda msg: None)
@@ -1009,6 +1039,11 @@ def run_bench(
 
     say(f"start-up: `spacehil run` as a subprocess, 1 + {1 if quick else 3} runs")
     r.update(bench_startup(1 if quick else 3, scenario))
+
+    r["startup_cold_s"] = None
+    if cold:
+        say("first run after an install: `spacehil run` with an empty numba cache")
+        r.update(bench_cold_start(scenario))
 
     r["memory_1h_MB"] = None
     if memory:
@@ -1180,6 +1215,15 @@ def print_bench(r: dict, console) -> None:
         target("startup_warm_s"),
         f"{r['startup_runs']} runs of `spacehil run`",
     )
+    if r.get("startup_cold_s") is not None:
+        said = "said so" if r["startup_cold_progress_message"] else "NO progress message"
+        row(
+            "first run, cold cache [s]",
+            f"{r['startup_cold_s']:.1f}",
+            "",
+            target("startup_cold_s"),
+            f"empty NUMBA_CACHE_DIR, all compiled; {said}",
+        )
     if r.get("memory_1h_MB") is not None:
         row(
             "memory, 1 h run [MiB]",

@@ -1,6 +1,6 @@
 """Command line: ``spacehil run SCENARIO [--strategy none] [--out DIR]``,
 ``spacehil compare SCENARIO [--strategies none,paper] [--out DIR]``,
-``spacehil report DIR`` and ``spacehil bench [--json] [--quick] [--memory]``.
+``spacehil report DIR`` and ``spacehil bench [--json] [--quick] [--memory] [--cold]``.
 
 Typer for the commands, rich for the tables. ``--set key=value`` overrides a
 scenario field by its dotted path (values parsed as TOML), e.g.
@@ -370,6 +370,10 @@ def bench(
     memory: Annotated[
         bool, typer.Option("--memory", help="also measure the memory of a 1-hour run (slow)")
     ] = False,
+    cold: Annotated[
+        bool,
+        typer.Option("--cold", help="also time the first run after an install (empty cache)"),
+    ] = False,
 ) -> None:
     """Measure the tick, a run, MuJoCo beside it, a batch, the arithmetic limit and the
     start-up; print medians and ratios beside the targets (never fails on a missed one)."""
@@ -378,7 +382,10 @@ def bench(
     from .bench import print_bench, run_bench
 
     result = run_bench(
-        quick=quick, memory=memory, progress=lambda msg: err_console.print(f"[dim]{msg}[/dim]")
+        quick=quick,
+        memory=memory,
+        cold=cold,
+        progress=lambda msg: err_console.print(f"[dim]{msg}[/dim]"),
     )
     out = Console(stderr=True, width=None if sys.stderr.isatty() else 120) if json_ else console
     print_bench(result, out)
