@@ -201,7 +201,7 @@ def run(
     writer = _ParquetStream(Path(log), sc) if streamed and log != "none" else None
     tracker = CollisionTracker(sc.detection.force_off_N, _v0(sc))
     ends = _EnergyEnds()
-    noise_ahead = _NoiseAhead(np.random.default_rng(sc.seed), n)
+    noise_ahead = _NoiseAhead(np.random.default_rng(sc.seed), n, None if streamed else buf)
     done = 0
     fault = 0
     try:
@@ -271,13 +271,20 @@ class _NoiseAhead:
 
     The draws are the same, in the same order, as one ``rng.standard_normal``
     per chunk in sequence. The first chunk is short so the loop starts at once.
+    Given the whole run's ``log`` buffer, the thread also writes one zero per
+    memory page of the next chunk's rows: the operating system maps and zeroes
+    fresh pages on their first write, and this way it does so on the other
+    core, not inside the loop (the loop then overwrites every value).
     """
 
     FIRST = 1024
+    PAGE_DOUBLES = 512  # 4 KiB
 
-    def __init__(self, rng: np.random.Generator, n: int):
+    def __init__(self, rng: np.random.Generator, n: int, log: np.ndarray | None = None):
         self.rng = rng
+        self.n = n
         self.left = n
+        self.log = log
         self.pool = None
         if DRAW_NOISE_AHEAD:
             from concurrent.futures import ThreadPoolExecutor
@@ -285,15 +292,18 @@ class _NoiseAhead:
             self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="spacehil-noise")
         self.pending = self._submit(min(self.FIRST, CHUNK_TICKS))
 
-    def _draw(self, size: int) -> np.ndarray:
+    def _draw(self, size: int, start: int = 0) -> np.ndarray:
+        if self.log is not None and self.pool is not None:
+            self.log[start : start + size].reshape(-1)[:: self.PAGE_DOUBLES] = 0.0
         return self.rng.standard_normal((size, 6))
 
     def _submit(self, size: int):
         size = min(size, self.left)
+        start = self.n - self.left
         self.left -= size
         if size <= 0:
             return None
-        return self.pool.submit(self._draw, size) if self.pool is not None else size
+        return self.pool.submit(self._draw, size, start) if self.pool is not None else size
 
     def next(self) -> np.ndarray:
         """The next chunk's draws (``(c, 6)``); the one after is started."""
