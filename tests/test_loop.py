@@ -258,3 +258,32 @@ def test_delays_must_be_whole_ticks():
         spacehil.load_scenario(
             SCENARIOS / "virtual_wall.toml", **{"robot.transport_delay_s": 0.0045}
         )
+
+
+def test_incremental_joint_sines_keep_the_facility_fk_exact_to_rounding():
+    """The facility turns each joint's sine and cosine by the tick's increment
+    (exact only every FK_EXACT_EVERY ticks): over a whole run the logged
+    actual tool pose equals the exact forward kinematics of the logged joints."""
+    from spacehil.facility import robot_tool_state
+    from spacehil.loop import FK_EXACT_EVERY
+    from spacehil.math3d import mat_to_quat
+
+    res = spacehil.run(SCENARIOS / "virtual_wall.toml", "paper", truth=False, duration_s=6.0)
+    m = build_model(res.scenario)
+    log = res.log
+    q_cols = [col(f"q{j}_rad") for j in range(1, 7)] + [col("rail_m")]
+    rows = range(1, len(log), 37)  # every phase of the exact/incremental cycle
+    assert len(rows) > 4 * FK_EXACT_EVERY // 37
+    worst_p = worst_q = 0.0
+    for i in rows:
+        q = np.ascontiguousarray(log[i, q_cols])
+        R, p, _, _ = robot_tool_state(
+            m.dh, q, np.zeros(7), m.p_lab_mount, m.R_ee_tool, m.p_ee_tool, m.R_lab_S, m.p_lab_S
+        )
+        worst_p = max(
+            worst_p, float(np.abs(np.array(p) - log[i, col("act_x_m") : col("act_z_m") + 1]).max())
+        )
+        qq = np.array(mat_to_quat(R))
+        worst_q = max(worst_q, float(np.abs(qq - log[i, col("act_qw") : col("act_qz") + 1]).max()))
+    assert worst_p < 1e-13, f"tool position off by {worst_p:.2e} m"
+    assert worst_q < 1e-13, f"tool attitude off by {worst_q:.2e}"

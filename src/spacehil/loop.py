@@ -44,7 +44,7 @@ from .compensation.identification import ID_UPDATED
 from .compensation.passivity import PO_AT_BOUND, PO_DAMPING, PO_DEFICIT, PO_E_OBS, PO_E_PC
 from .contact import contact_wrench
 from .dynamics import kinetic_energy, step_two_bodies, tool_relative_state
-from .facility import robot_tool_state, servo_response
+from .facility import robot_tool_state, robot_tool_state_cs, servo_response
 from .math3d import (
     add,
     cross,
@@ -62,6 +62,7 @@ from .model import (
     F_E_PORT_ACT,
     I_BRANCH,
     I_CMD_HEAD,
+    I_FK_AGE,
     I_IN_CONTACT,
     I_LIMITED_AXIS_TICKS,
     I_RAIL_FAULTS,
@@ -83,6 +84,7 @@ from .robot.kinematics import (
 )
 from .robot.rail import rail_command, rail_initial
 from .sensor import sensor_measure
+from .trig import sincos
 
 __all__ = [
     "COLUMNS",
@@ -343,6 +345,51 @@ def _robot_follow(m, d):
         d.ints[I_LIMITED_AXIS_TICKS] += 1
 
 
+#: The facility's forward kinematics turns each joint's sine and cosine by the
+#: tick's small increment (a few flops) instead of computing them afresh, and
+#: recomputes them exactly every ``FK_EXACT_EVERY`` ticks or after a step
+#: larger than ``FK_INCREMENT_MAX`` [rad]; in between, rounding drifts by about
+#: one ulp a tick, 1e-14 m at the tool at most (tested).
+FK_EXACT_EVERY = 64
+FK_INCREMENT_MAX = 0.01
+
+
+@kernel
+def _joint_sincos(m, d):
+    """``(cos, sin)`` 6-tuples of the robot's joint angles ``q_act + theta_offset``.
+
+    Incremental rotation by ``delta = theta - theta_prev`` with the series of
+    ``sin`` and ``cos`` to ``delta^7`` and ``delta^6`` (exact to rounding for
+    ``|delta| <= FK_INCREMENT_MAX``), exact :func:`~spacehil.trig.sincos`
+    when ``d.ints[I_FK_AGE]`` is 0. Real-time safe.
+    """
+    exact = d.ints[I_FK_AGE] <= 0
+    for j in range(6):
+        th = d.q_act[j] + m.dh[j, 3]
+        delta = th - d.fk_th[j]
+        if exact or not abs(delta) <= FK_INCREMENT_MAX:
+            s, c = sincos(th)
+        else:
+            d2 = delta * delta
+            sd = delta * (1.0 - d2 * _R6 * (1.0 - d2 * _R20 * (1.0 - d2 * _R42)))
+            cd = 1.0 - 0.5 * d2 * (1.0 - d2 * _R12 * (1.0 - d2 * _R30))
+            s0, c0 = d.fk_sc[j, 0], d.fk_sc[j, 1]
+            s = s0 * cd + c0 * sd
+            c = c0 * cd - s0 * sd
+        d.fk_th[j] = th
+        d.fk_sc[j, 0] = s
+        d.fk_sc[j, 1] = c
+    d.ints[I_FK_AGE] = FK_EXACT_EVERY - 1 if exact else d.ints[I_FK_AGE] - 1
+    sc = d.fk_sc
+    return (
+        (sc[0, 1], sc[1, 1], sc[2, 1], sc[3, 1], sc[4, 1], sc[5, 1]),
+        (sc[0, 0], sc[1, 0], sc[2, 0], sc[3, 0], sc[4, 0], sc[5, 0]),
+    )
+
+
+_R6, _R20, _R42, _R12, _R30 = 1.0 / 6.0, 1.0 / 20.0, 1.0 / 42.0, 1.0 / 12.0, 1.0 / 30.0
+
+
 @kernel
 def _ramp(j, n_ramp):
     """Smoothstep velocity fraction 0 -> 1 over the first ``n_ramp`` pre-roll ticks."""
@@ -410,6 +457,7 @@ def _preroll(M, D, n_warm):
     d.ints[I_LIMITED_AXIS_TICKS] = 0
     d.ints[I_RAIL_FAULTS] = 0
     d.ints[I_REL_VALID] = 0
+    d.ints[I_FK_AGE] = 0  # the facility's joint sines and cosines: exact at the first tick
     return STATUS_OK
 
 
@@ -427,9 +475,11 @@ def facility_step(m, d, noise, log, i):
     Real-time safe.
     """
     _robot_follow(m, d)
-    R_act, p_act, v_act, w_act = robot_tool_state(
-        m.dh, d.q_act, d.qd_act, m.p_lab_mount, m.R_ee_tool, m.p_ee_tool, m.R_lab_S, m.p_lab_S
-    )
+    ct, st = _joint_sincos(m, d)
+    R_act, p_act, v_act, w_act = robot_tool_state_cs(
+        m.dh, ct, st, d.q_act, d.qd_act, m.p_lab_mount, m.R_ee_tool, m.p_ee_tool, m.R_lab_S,
+        m.p_lab_S,
+    )  # fmt: skip
     F_true, M_true, pen = contact_wrench(m.faces, p_act, v_act)
     w_true = (F_true[0], F_true[1], F_true[2], M_true[0], M_true[1], M_true[2])
     d.ints[I_SENSOR_HEAD] = sensor_measure(

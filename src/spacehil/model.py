@@ -69,6 +69,7 @@ __all__ = [
     "I_BRANCH",
     "I_REL_VALID",
     "I_RAIL_PLACED",
+    "I_FK_AGE",
     "F_E_PORT",
     "F_E_PORT_ACT",
 ]
@@ -175,7 +176,9 @@ DATA_DTYPE = np.dtype(
         ("id_buf", F8, (MAX_INCREMENT_TICKS + 1, 9)),  # ring of F_mea and lagged p, v
         ("po", F8, (PO_STATE_SIZE,)),  # observer/controller state (passivity.PO_*)
         ("rel", F8, (18,)),  # relative tool state R (9), p, v, omega (sensor frame)
-        ("ints", I8, (11,)),  # counters, I_* indices
+        ("fk_th", F8, (6,)),  # joint angles (q_act + DH offset) of fk_sc
+        ("fk_sc", F8, (6, 2)),  # their sin, cos (facility FK, updated incrementally)
+        ("ints", I8, (12,)),  # counters, I_* indices
         ("floats", F8, (2,)),  # accumulators, F_* indices
     ],
     align=True,
@@ -245,7 +248,8 @@ I_RAIL_FAULTS = 7
 I_BRANCH = 8  # IK branch of the last command (-1: unknown)
 I_REL_VALID = 9  # 1 if Data.rel holds the current relative tool state
 I_RAIL_PLACED = 10  # 1 once the rail was placed (first command: mid-band)
-N_INTS = 11
+I_FK_AGE = 11  # ticks until fk_sc is recomputed exactly (0: now)
+N_INTS = 12
 # indices into Data.floats
 F_E_PORT = 0
 F_E_PORT_ACT = 1
@@ -480,10 +484,12 @@ def make_data(sc: Scenario, m: Model) -> Data:
         id_P=np.diag(m.id_P0),
         id_s=_id_state(sc),
         id_zi=z((6, 2)),
+        fk_th=z(6),
+        fk_sc=z((6, 2)),
         id_dbuf=z((MAX_DELAY_TICKS + 1, 6)),
         id_buf=z((MAX_INCREMENT_TICKS + 1, 9)),
         po=z(PO_STATE_SIZE),
         rel=z(18),
-        ints=np.array([0] * I_BRANCH + [-1, 0, 0], dtype=np.int64),
+        ints=np.array([0] * I_BRANCH + [-1, 0, 0, 0], dtype=np.int64),
         floats=z(N_FLOATS),
     )

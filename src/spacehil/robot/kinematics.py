@@ -406,6 +406,19 @@ def fk_point_twist(dh, q, qd, p_ee_point):
     -----
     Real-time safe (tuples only, no allocation).
     """
+    s0, c0 = sincos(q[0] + dh[0, 3])
+    s1, c1 = sincos(q[1] + dh[1, 3])
+    s2, c2 = sincos(q[2] + dh[2, 3])
+    s3, c3 = sincos(q[3] + dh[3, 3])
+    s4, c4 = sincos(q[4] + dh[4, 3])
+    s5, c5 = sincos(q[5] + dh[5, 3])
+    return fk_point_twist_cs(dh, (c0, c1, c2, c3, c4, c5), (s0, s1, s2, s3, s4, s5), qd, p_ee_point)
+
+
+@kernel
+def fk_point_twist_cs(dh, ct, st, qd, p_ee_point):
+    """:func:`fk_point_twist` from the cosines ``ct`` and sines ``st`` (6-tuples) of the
+    joint angles ``q_i + theta_offset_i``, given instead of the angles. Real-time safe."""
     R = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
     o = (0.0, 0.0, 0.0)
     w = (0.0, 0.0, 0.0)
@@ -416,9 +429,7 @@ def fk_point_twist(dh, q, qd, p_ee_point):
         w = (w[0] + qdi * z[0], w[1] + qdi * z[1], w[2] + qdi * z[2])
         zo = cross(z, o)
         u = (u[0] + qdi * zo[0], u[1] + qdi * zo[1], u[2] + qdi * zo[2])
-        th = q[i] + dh[i, 3]
-        st, ct = sincos(th)
-        R, o = _chain_link(R, o, dh[i, 0], dh[i, 1], dh[i, 2], ct, st)
+        R, o = _chain_link(R, o, dh[i, 0], dh[i, 1], dh[i, 2], ct[i], st[i])
     pp = mat_vec(R, p_ee_point)
     p = (o[0] + pp[0], o[1] + pp[1], o[2] + pp[2])
     wp = cross(w, p)
