@@ -53,3 +53,26 @@ def test_batch_reports_a_fault_without_stopping():
     out = run_batch([bad, good], workers=1)
     assert "fault" in out[0] and out[0]["ticks"] > 0
     assert out[1]["status"] == "ok"
+
+
+def test_the_first_run_is_detected_by_an_empty_numba_cache(tmp_path):
+    """spacehil._compile starts its side process only when the tick loop has no
+    valid cache entry: an empty NUMBA_CACHE_DIR is cold, this checkout's cache
+    (warm after the tests above ran the loop) is not."""
+    import os
+    import subprocess
+    import sys
+
+    code = "from spacehil._compile import is_cold; print(is_cold())"
+    cold = subprocess.run(
+        [sys.executable, "-c", code],
+        env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)},
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert cold.stdout.strip() == "True"
+    # compile (or load) and so cache the loop here, then the same check is warm
+    spacehil.run(SCENARIOS / "virtual_wall.toml", truth=False, log="none", duration_s=0.01)
+    warm = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert warm.stdout.strip() == "False"

@@ -547,9 +547,14 @@ class FlopBlock:
 
 #: Per-block estimate of one tick of ``virtual_wall`` with ``paper``, symplectic
 #: Euler, in contact with the passivity controller acting (the costliest common
-#: path). Counted by reading the kernels as of commit 5f7e8eb (the loop is being
-#: optimised: this estimates the work, not the instructions; a division counts 1
-#: whether or not the kernel multiplies by a reciprocal instead).
+#: path). Counted by reading the kernels as of commit 5f7e8eb; it estimates the
+#: work, not the instructions (a division counts 1 whether or not the kernel
+#: multiplies by a reciprocal instead). Since then the work shrank a little and
+#: the table was kept as the reference: the facility's six sin/cos pairs are
+#: mostly an incremental rotation (about 13 flops instead of a libm call), the
+#: quaternions are re-normalised by a Newton step (no sqrt), and sin, cos and
+#: atan2 are inline polynomials (``spacehil.trig``, 25-30 flops, about the
+#: 20 charged for a libm call).
 #: Building blocks: 3x3 mat-mat 45, mat-vec 15, cross 9, dot 5, quat->mat 30,
 #: quat product 28, quat normalise 12 + 1 sqrt.
 FLOP_TABLE: tuple[FlopBlock, ...] = (
