@@ -27,9 +27,9 @@ Every function here is numba-compiled and real-time safe: it works on the
 preallocated arrays of :class:`~spacehil.model.Model` and
 :class:`~spacehil.model.Data` and allocates nothing. ``tick`` and its two
 halves are inlined by numba into the loops that call them (typed there, not
-compiled on their own: the first run compiles about a third faster). Faults stop the run with a
-status code (``STATUS_*``); the Python runner turns that into a typed error
-that carries everything computed so far.
+compiled on their own: the first run compiles about a third faster).
+Faults stop the run with a status code (``STATUS_*``); the Python runner
+turns that into a typed error that carries everything computed so far.
 """
 
 from __future__ import annotations
