@@ -692,7 +692,7 @@ def run_ticks(m, d, noise: np.ndarray, log: np.ndarray, track: np.ndarray | None
     get); a ``log`` of one row is a scratch row every tick overwrites (when
     only ``track`` is wanted: sweeps). Stops at the first fault. Returns the
     number of ticks completed; the fault (if any) is in ``d.ints[I_STATUS]``.
-    ``track``, if given, ``(len(TRACK_ROWS), len(noise))``, receives the
+    ``track``, if given, ``(len(TRACK_ROWS), >= len(noise))``, receives the
     collision tracker's inputs of each tick as contiguous rows (cheaper than
     reading strided log columns later).
     """
@@ -702,6 +702,8 @@ def run_ticks(m, d, noise: np.ndarray, log: np.ndarray, track: np.ndarray | None
         )
     if track is None:
         track = np.empty((len(TRACK_ROWS), len(noise)))
+    elif track.shape[0] != len(TRACK_ROWS) or track.shape[1] < len(noise):
+        raise ValueError(f"track must be ({len(TRACK_ROWS)}, >= {len(noise)}), got {track.shape}")
     return int(_run_ticks(m.arr, d.arr, noise, log, _TRACK_COLS, track))
 
 

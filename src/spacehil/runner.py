@@ -202,6 +202,8 @@ def run(
     tracker = CollisionTracker(sc.detection.force_off_N, _v0(sc))
     ends = _EnergyEnds()
     noise_ahead = _NoiseAhead(np.random.default_rng(sc.seed), n, None if streamed else buf)
+    # the tracker's inputs, contiguous rows (a chunk fills the first columns)
+    track = np.empty((len(TRACK_ROWS), min(CHUNK_TICKS, n)))
     done = 0
     fault = 0
     try:
@@ -209,7 +211,6 @@ def run(
             noise = noise_ahead.next()  # and the next chunk's is drawn meanwhile
             c = len(noise)
             rows = buf if log == "none" else buf[:c] if streamed else buf[done : done + c]
-            track = np.empty((len(TRACK_ROWS), c))  # contiguous rows for the tracker
             k = int(run_ticks(m, d, noise, rows, track))
             fault = int(d.ints[I_STATUS]) if k < c else 0
             r = k + (1 if fault else 0)
