@@ -87,6 +87,8 @@ __all__ = [
     "tool_pose",
     "tool_relative_state",
     "step_two_bodies",
+    "step_two_bodies_frames",
+    "tool_relative_state_frames",
     "linear_momentum",
     "angular_momentum",
     "kinetic_energy",
@@ -230,6 +232,14 @@ def step_body(bodies, i, F_N, tau_N, mass, inertia, inertia_inv, dt, integrator)
     if integrator != SYMPLECTIC_EULER:
         _rk4_body(bodies, i, F_N, tau_N, mass, inertia, inertia_inv, dt)
         return
+    R_N_B = quat_to_mat((bodies[i, 6], bodies[i, 7], bodies[i, 8], bodies[i, 9]))
+    _step_body_R(bodies, i, F_N, tau_N, R_N_B, mass, inertia, inertia_inv, dt)
+
+
+@kernel
+def _step_body_R(bodies, i, F_N, tau_N, R_N_B, mass, inertia, inertia_inv, dt):
+    """The symplectic Euler step of :func:`step_body`, with the body's attitude
+    matrix ``R_N_B`` (of its current quaternion) given."""
     inv_m = 1.0 / mass[i]
     for j in range(3):
         bodies[i, 3 + j] += F_N[j] * inv_m * dt
@@ -239,7 +249,7 @@ def step_body(bodies, i, F_N, tau_N, mass, inertia, inertia_inv, dt, integrator)
     # along: Pi' = exp(phi)^T Pi, so R' Pi' = R Pi + tau_N dt exactly.
     q = (bodies[i, 6], bodies[i, 7], bodies[i, 8], bodies[i, 9])
     w = (bodies[i, 10], bodies[i, 11], bodies[i, 12])
-    tau_B = mat_T_vec(quat_to_mat(q), tau_N)
+    tau_B = mat_T_vec(R_N_B, tau_N)
     h = _mat3_vec(inertia, i, w)
     h = (h[0] + tau_B[0] * dt, h[1] + tau_B[1] * dt, h[2] + tau_B[2] * dt)
     w_mid = _mat3_vec(inertia_inv, i, h)
@@ -305,12 +315,28 @@ def tool_relative_state(bodies, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool):
         which equals ``d/dt p_S_tool``. This is the port velocity ``v_des``.
     omega_S : relative angular velocity ``R_N_S^T (omega_s - omega_t)`` [rad/s].
     """
-    R_N_S, p_N_S = sensor_pose(bodies, R_tc_S, p_tc_S)
-    R_N_tool, p_N_tool = tool_pose(bodies, R_sc_tool, p_sc_tool)
+    R_S_tool, p_S_tool, v_S, omega_S, _, _, _, _ = tool_relative_state_frames(
+        bodies, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool
+    )
+    return R_S_tool, p_S_tool, v_S, omega_S
+
+
+@kernel
+def tool_relative_state_frames(bodies, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool):
+    """:func:`tool_relative_state`, and the frames it computed on the way:
+    ``R_N_tc``, ``R_N_sc`` (both satellites' attitudes), ``R_N_S``, ``p_N_S``
+    (the sensor frame), which the next dynamics step reuses while the
+    satellites have not moved (:func:`step_two_bodies_frames`).
+    """
     bt = body_row(bodies, TARGET)
     bs = body_row(bodies, SERVICER)
     R_N_tc = quat_to_mat((bt[6], bt[7], bt[8], bt[9]))
     R_N_sc = quat_to_mat((bs[6], bs[7], bs[8], bs[9]))
+    # sensor_pose and tool_pose, from these two matrices
+    R_N_S = mat_mul(R_N_tc, R_tc_S)
+    p_N_S = add(mat_vec(R_N_tc, p_tc_S), (bt[0], bt[1], bt[2]))
+    R_N_tool = mat_mul(R_N_sc, R_sc_tool)
+    p_N_tool = add(mat_vec(R_N_sc, p_sc_tool), (bs[0], bs[1], bs[2]))
     w_t = mat_vec(R_N_tc, (bt[10], bt[11], bt[12]))
     w_s = mat_vec(R_N_sc, (bs[10], bs[11], bs[12]))
     r_t = (bt[0], bt[1], bt[2])
@@ -321,7 +347,7 @@ def tool_relative_state(bodies, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool):
     omega_S = mat_T_vec(R_N_S, sub(w_s, w_t))
     R_S_tool = mat_mul(mat_T(R_N_S), R_N_tool)
     p_S_tool = mat_T_vec(R_N_S, sub(p_N_tool, p_N_S))
-    return R_S_tool, p_S_tool, v_S, omega_S
+    return R_S_tool, p_S_tool, v_S, omega_S, R_N_tc, R_N_sc, R_N_S, p_N_S
 
 
 @kernel
@@ -363,6 +389,20 @@ def step_two_bodies(bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv
         step_body(bodies, SERVICER, F_s, tau_s, mass, inertia, inertia_inv, dt, integrator)
         return
     _rk4_pair(bodies, F_S, M_S, R_tc_S, p_tc_S, mass, inertia, inertia_inv, dt)
+
+
+@kernel
+def step_two_bodies_frames(bodies, F_S, M_S, R_N_tc, R_N_sc, R_N_S, p_N_S, mass, inertia,
+                           inertia_inv, dt):  # fmt: skip
+    """The symplectic Euler step of :func:`step_two_bodies` with the frames of the
+    current state given (from :func:`tool_relative_state_frames` of these very
+    bodies), so they are not computed twice. Real-time safe."""
+    r_t = (bodies[TARGET, 0], bodies[TARGET, 1], bodies[TARGET, 2])
+    r_s = (bodies[SERVICER, 0], bodies[SERVICER, 1], bodies[SERVICER, 2])
+    F_t, tau_t = wrench_about_com(F_S, M_S, R_N_S, p_N_S, r_t)
+    F_s, tau_s = wrench_about_com(scale(-1.0, F_S), scale(-1.0, M_S), R_N_S, p_N_S, r_s)
+    _step_body_R(bodies, TARGET, F_t, tau_t, R_N_tc, mass, inertia, inertia_inv, dt)
+    _step_body_R(bodies, SERVICER, F_s, tau_s, R_N_sc, mass, inertia, inertia_inv, dt)
 
 
 @kernel

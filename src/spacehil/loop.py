@@ -43,7 +43,14 @@ from .compensation.chain import compensate
 from .compensation.identification import ID_UPDATED
 from .compensation.passivity import PO_AT_BOUND, PO_DAMPING, PO_DEFICIT, PO_E_OBS, PO_E_PC
 from .contact import contact_wrench
-from .dynamics import kinetic_energy, step_two_bodies, tool_relative_state
+from .dynamics import (
+    SYMPLECTIC_EULER,
+    kinetic_energy,
+    step_two_bodies,
+    step_two_bodies_frames,
+    tool_relative_state,
+    tool_relative_state_frames,
+)
 from .facility import robot_tool_state, robot_tool_state_cs, servo_response
 from .math3d import (
     add,
@@ -595,19 +602,24 @@ def controller_step(m, d, R_act, p_act, v_act, w_act, log, i, full=True):
         log[i, C_QCMD + j] = math.nan
     if f_mag > m.safety_force:
         return STATUS_SAFETY_FORCE
-    # 6. free-floating dynamics of both satellites (Eq. 3-6)
-    step_two_bodies(
-        d.bodies,
-        F_c,
-        (d.w_comp[3], d.w_comp[4], d.w_comp[5]),
-        m.R_tc_S,
-        m.p_tc_S,
-        m.mass,
-        m.inertia,
-        m.inertia_inv,
-        dt,
-        m.integrator,
-    )
+    # 6. free-floating dynamics of both satellites (Eq. 3-6); symplectic Euler
+    #    reuses the frames step 7 of the last tick computed from these bodies
+    M_c = (d.w_comp[3], d.w_comp[4], d.w_comp[5])
+    if m.integrator == SYMPLECTIC_EULER and d.ints[I_REL_VALID] == 1:
+        r = d.rel
+        step_two_bodies_frames(
+            d.bodies, F_c, M_c,
+            (r[18], r[19], r[20], r[21], r[22], r[23], r[24], r[25], r[26]),
+            (r[27], r[28], r[29], r[30], r[31], r[32], r[33], r[34], r[35]),
+            (r[36], r[37], r[38], r[39], r[40], r[41], r[42], r[43], r[44]),
+            (r[45], r[46], r[47]),
+            m.mass, m.inertia, m.inertia_inv, dt,
+        )  # fmt: skip
+    else:
+        step_two_bodies(
+            d.bodies, F_c, M_c, m.R_tc_S, m.p_tc_S, m.mass, m.inertia, m.inertia_inv, dt,
+            m.integrator,
+        )  # fmt: skip
     for b in range(2):
         for c in range(13):
             if not math.isfinite(d.bodies[b, c]):
@@ -615,13 +627,19 @@ def controller_step(m, d, R_act, p_act, v_act, w_act, log, i, full=True):
     if math.sqrt(dot(v_des, v_des)) > m.safety_speed:
         return STATUS_SAFETY_SPEED
     # 7. command for time (k+1) T, from the new relative pose (kept for tick k+1)
-    R_n, p_n, v_n, w_n = tool_relative_state(d.bodies, m.R_tc_S, m.p_tc_S, m.R_sc_tool, m.p_sc_tool)
+    R_n, p_n, v_n, w_n, R_tc, R_sc, R_S, p_S = tool_relative_state_frames(
+        d.bodies, m.R_tc_S, m.p_tc_S, m.R_sc_tool, m.p_sc_tool
+    )
     for j in range(9):
         d.rel[j] = R_n[j]
+        d.rel[18 + j] = R_tc[j]
+        d.rel[27 + j] = R_sc[j]
+        d.rel[36 + j] = R_S[j]
     for j in range(3):
         d.rel[9 + j] = p_n[j]
         d.rel[12 + j] = v_n[j]
         d.rel[15 + j] = w_n[j]
+        d.rel[45 + j] = p_S[j]
     d.ints[I_REL_VALID] = 1
     st = command_from_pose(m, d, R_n, p_n)
     if st == STATUS_OK:

@@ -175,7 +175,9 @@ DATA_DTYPE = np.dtype(
         ("id_dbuf", F8, (MAX_DELAY_TICKS + 1, 6)),  # replica sensor delay of p, v
         ("id_buf", F8, (MAX_INCREMENT_TICKS + 1, 9)),  # ring of F_mea and lagged p, v
         ("po", F8, (PO_STATE_SIZE,)),  # observer/controller state (passivity.PO_*)
-        ("rel", F8, (18,)),  # relative tool state R (9), p, v, omega (sensor frame)
+        # relative tool state R (9), p, v, omega (sensor frame), then the frames
+        # it was computed from: R_N_tc, R_N_sc, R_N_S (9 each), p_N_S
+        ("rel", F8, (48,)),
         ("fk_th", F8, (6,)),  # joint angles (q_act + DH offset) of fk_sc
         ("fk_sc", F8, (6, 2)),  # their sin, cos (facility FK, updated incrementally)
         ("ints", I8, (12,)),  # counters, I_* indices
@@ -489,7 +491,7 @@ def make_data(sc: Scenario, m: Model) -> Data:
         id_dbuf=z((MAX_DELAY_TICKS + 1, 6)),
         id_buf=z((MAX_INCREMENT_TICKS + 1, 9)),
         po=z(PO_STATE_SIZE),
-        rel=z(18),
+        rel=z(48),
         ints=np.array([0] * I_BRANCH + [-1, 0, 0, 0], dtype=np.int64),
         floats=z(N_FLOATS),
     )
