@@ -287,3 +287,33 @@ def test_incremental_joint_sines_keep_the_facility_fk_exact_to_rounding():
         worst_q = max(worst_q, float(np.abs(qq - log[i, col("act_qw") : col("act_qz") + 1]).max()))
     assert worst_p < 1e-13, f"tool position off by {worst_p:.2e} m"
     assert worst_q < 1e-13, f"tool attitude off by {worst_q:.2e}"
+
+
+def test_the_same_kernels_run_as_plain_python_with_numba_disabled():
+    """NUMBA_DISABLE_JIT=1 (for debugging) runs the very same kernels as Python;
+    through the first contact they give the compiled loop's log (to rounding:
+    the compiled code fuses multiply-adds)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    path = str(SCENARIOS / "virtual_wall.toml")
+    code = (
+        f"import json, spacehil; r = spacehil.run({path!r}, 'paper', truth=False, "
+        "duration_s=0.6); print(json.dumps(r.log[::7].tolist()))"
+    )
+    p = subprocess.run(
+        [sys.executable, "-c", code],
+        env={**os.environ, "NUMBA_DISABLE_JIT": "1"},
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=300,
+    )
+    plain = np.array(json.loads(p.stdout))
+    res = spacehil.run(SCENARIOS / "virtual_wall.toml", "paper", truth=False, duration_s=0.6)
+    compiled = res.log[::7]
+    assert plain.shape == compiled.shape
+    assert np.max(compiled[:, col("true_Fx_N")]) > 10.0, "the window should include a contact"
+    np.testing.assert_allclose(plain, compiled, rtol=1e-7, atol=1e-9)

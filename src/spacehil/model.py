@@ -187,6 +187,15 @@ DATA_DTYPE = np.dtype(
 )
 
 
+def _as_kernel_arg(arr: np.ndarray) -> np.ndarray:
+    """The record array as the kernels take it: plain for numba; with
+    ``NUMBA_DISABLE_JIT=1`` a ``recarray``, whose element reads its fields as
+    attributes (``d.bodies``) like a numba record does."""
+    from numba.core import config
+
+    return arr.view(np.recarray) if config.DISABLE_JIT else arr
+
+
 class _Record:
     """A one-element structured array with namedtuple-like access.
 
@@ -206,7 +215,7 @@ class _Record:
             )
         for name, value in values.items():
             arr[0][name] = value
-        object.__setattr__(self, "arr", arr)
+        object.__setattr__(self, "arr", _as_kernel_arg(arr))
 
     def __getattr__(self, name):
         if name in self._dtype.names:
@@ -222,7 +231,7 @@ class _Record:
     def copy(self):
         """An independent copy (same values, own buffer)."""
         new = object.__new__(type(self))
-        object.__setattr__(new, "arr", self.arr.copy())
+        object.__setattr__(new, "arr", _as_kernel_arg(self.arr.copy()))
         return new
 
 
