@@ -2,9 +2,10 @@
 
 The tick needs six sine/cosine pairs (forward kinematics of the six joints,
 Eq. 2) and six ``atan2`` (the joint angles of the closed-form IK). Through
-libm these are opaque calls: measured in a numba loop on the 2-vCPU
-development VM, ``math.atan2`` costs about 29 ns and a ``sin``/``cos`` pair
-about 22 ns, together a third of a whole tick. The kernels here are plain
+libm these are opaque calls that cannot be inlined: measured in a numba
+loop on the 2-vCPU development VM, ``math.atan2`` costs about 28 ns and a
+``sin``/``cos`` pair about 18 ns, together a third of the whole tick; the
+kernels here cost about 10 ns each in the same loop. They are plain
 arithmetic that LLVM inlines and schedules with the surrounding code: a
 Cody-Waite reduction and the minimax polynomials of Cephes' ``sin.c`` /
 ``atan.c`` (S. L. Moshier, Cephes Math Library 2.8), which are accurate to
