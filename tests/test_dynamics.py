@@ -20,7 +20,9 @@ from spacehil.dynamics import (
     sensor_pose,
     step_body,
     step_two_bodies,
+    step_two_bodies_frames,
     tool_relative_state,
+    tool_relative_state_frames,
     wrench_about_com,
 )
 from spacehil.math3d import mat_from_array, mat_to_array, quat_to_mat
@@ -227,3 +229,29 @@ def test_torque_free_asymmetric_body_symplectic():
         assert abs(E1 - E0) / E0 < 1e-2, f"energy drift {abs(E1 - E0) / E0:.2e}"
         errs.append(np.max(np.abs(w - ref[4:7])))
     assert errs[1] < errs[0] / 1.6, f"not first order: {errs}"
+
+
+def test_the_step_on_the_relative_states_frames_is_the_plain_step():
+    """The loop steps the dynamics with the frames its relative-state call just
+    computed from the same bodies: bit for bit the plain symplectic step, and
+    the frames are those of sensor_pose and of the bodies' quaternions."""
+    mass = np.array([4000.0, 300.0])
+    I, _ = ASYMMETRIC
+    I = np.stack(I)
+    Iinv = np.linalg.inv(I)
+    rot = Rotation.from_rotvec([0.3, -0.2, 0.5]).as_quat(scalar_first=True)
+    b = _bodies((0.1, 0, 0), (0.001, 0, 0), (-2.0, 0.2, 0.1), (0.02, 0.001, 0.0),
+                w_t=(0.001, -0.002, 0.003), w_s=(0.01, 0.02, -0.015), q_t=rot)  # fmt: skip
+    R_tc_S = mat_from_array(Rotation.from_rotvec([0.0, 0.1, 0.0]).as_matrix())
+    geom = (R_tc_S, (-1.0, 0.1, 0.0), GEOM["R_sc_tool"], GEOM["p_sc_tool"])
+    *rel, R_tc, R_sc, R_S, p_S = tool_relative_state_frames(b, *geom)
+    assert tuple(rel[1]) == tuple(tool_relative_state(b, *geom)[1])
+    R_S_ref, p_S_ref = sensor_pose(b, R_tc_S, geom[1])
+    assert R_S == R_S_ref and p_S == p_S_ref
+    assert R_tc == quat_to_mat(tuple(b[0, 6:10])) and R_sc == quat_to_mat(tuple(b[1, 6:10]))
+    F, M = (120.0, -3.0, 5.0), (1.0, 2.0, -0.5)
+    a, c = b.copy(), b.copy()
+    step_two_bodies(a, F, M, R_tc_S, geom[1], mass, I, Iinv, 1e-3, SYMPLECTIC_EULER)
+    step_two_bodies_frames(c, F, M, R_tc, R_sc, R_S, p_S, mass, I, Iinv, 1e-3)
+    np.testing.assert_array_equal(a, c)
+    assert not np.array_equal(a, b)

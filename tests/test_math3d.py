@@ -27,6 +27,7 @@ from spacehil.math3d import (
     quat_integrate,
     quat_mul,
     quat_normalize,
+    quat_renormalize,
     quat_to_mat,
     rot_angle_between,
     rpy_to_mat,
@@ -351,3 +352,16 @@ def test_rpy_to_mat_matches_scipy_extrinsic_xyz(roll, pitch, yaw):
     Ry = Rotation.from_rotvec([0, pitch, 0]).as_matrix()
     Rx = Rotation.from_rotvec([roll, 0, 0]).as_matrix()
     assert np.abs(R - Rz @ Ry @ Rx).max() < 1e-14, "rpy_to_mat != Rz Ry Rx"
+
+
+def test_quat_renormalize_is_normalize_to_rounding_and_falls_back_far_from_unit():
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        q *= 1.0 + rng.uniform(-1e-9, 1e-9)  # a product of unit quaternions, drifted
+        got = np.array(quat_renormalize(tuple(q)))
+        assert abs(np.linalg.norm(got) - 1.0) < 3e-16
+        np.testing.assert_allclose(got, quat_normalize(tuple(q)), rtol=0, atol=3e-16)
+    far = (2.0, 0.0, 0.0, 0.0)  # outside the Newton step's range: the full normalisation
+    assert quat_renormalize(far) == (1.0, 0.0, 0.0, 0.0)

@@ -286,12 +286,17 @@ def wrench_about_com(F_S, M_S, R_N_S, p_N_S, r_N_com):
 
 
 @kernel
+def _frame_on(R_N_B, r_N, R_B_X, p_B_X):
+    """Pose ``T_N_X = T_N_B T_B_X`` of a frame fixed on a body (``R_N_B``, CoM ``r_N``)."""
+    return mat_mul(R_N_B, R_B_X), add(mat_vec(R_N_B, p_B_X), r_N)
+
+
+@kernel
 def sensor_pose(bodies, R_tc_S, p_tc_S):
     """Pose ``T_N_S`` of the sensor frame fixed on the target: ``T_N_tc T_tc_S``."""
     t = TARGET
     R_N_tc = quat_to_mat((bodies[t, 6], bodies[t, 7], bodies[t, 8], bodies[t, 9]))
-    p = add(mat_vec(R_N_tc, p_tc_S), (bodies[t, 0], bodies[t, 1], bodies[t, 2]))
-    return mat_mul(R_N_tc, R_tc_S), p
+    return _frame_on(R_N_tc, (bodies[t, 0], bodies[t, 1], bodies[t, 2]), R_tc_S, p_tc_S)
 
 
 @kernel
@@ -299,8 +304,7 @@ def tool_pose(bodies, R_sc_tool, p_sc_tool):
     """Pose ``T_N_tool`` of the servicer's docking tool (rod tip): ``T_N_sc T_sc_tool``."""
     s = SERVICER
     R_N_sc = quat_to_mat((bodies[s, 6], bodies[s, 7], bodies[s, 8], bodies[s, 9]))
-    p = add(mat_vec(R_N_sc, p_sc_tool), (bodies[s, 0], bodies[s, 1], bodies[s, 2]))
-    return mat_mul(R_N_sc, R_sc_tool), p
+    return _frame_on(R_N_sc, (bodies[s, 0], bodies[s, 1], bodies[s, 2]), R_sc_tool, p_sc_tool)
 
 
 @kernel
@@ -333,10 +337,8 @@ def tool_relative_state_frames(bodies, R_tc_S, p_tc_S, R_sc_tool, p_sc_tool):
     R_N_tc = quat_to_mat((bt[6], bt[7], bt[8], bt[9]))
     R_N_sc = quat_to_mat((bs[6], bs[7], bs[8], bs[9]))
     # sensor_pose and tool_pose, from these two matrices
-    R_N_S = mat_mul(R_N_tc, R_tc_S)
-    p_N_S = add(mat_vec(R_N_tc, p_tc_S), (bt[0], bt[1], bt[2]))
-    R_N_tool = mat_mul(R_N_sc, R_sc_tool)
-    p_N_tool = add(mat_vec(R_N_sc, p_sc_tool), (bs[0], bs[1], bs[2]))
+    R_N_S, p_N_S = _frame_on(R_N_tc, (bt[0], bt[1], bt[2]), R_tc_S, p_tc_S)
+    R_N_tool, p_N_tool = _frame_on(R_N_sc, (bs[0], bs[1], bs[2]), R_sc_tool, p_sc_tool)
     w_t = mat_vec(R_N_tc, (bt[10], bt[11], bt[12]))
     w_s = mat_vec(R_N_sc, (bs[10], bs[11], bs[12]))
     r_t = (bt[0], bt[1], bt[2])

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from ._jit import kernel
 from .math3d import mat_mul, mat_T_vec, sub
-from .robot.kinematics import fk_point_twist, fk_point_twist_cs
+from .robot.kinematics import fk_point_twist_cs, joint_cos_sin
 
 __all__ = ["servo_response", "robot_tool_state", "robot_tool_state_cs", "N_AXES", "RAIL_AXIS"]
 
@@ -71,9 +71,9 @@ def robot_tool_state(dh, q, qd, p_lab_mount, R_ee_tool, p_ee_tool, R_lab_S, p_la
 
     Returns ``R_S_tool, p_S_tool, v_S, omega_S``.
     """
-    R_b_ee, p_b_ee, p_b_tool, v_b, w_b = fk_point_twist(dh, q, qd, p_ee_tool)
-    return _tool_state_from_flange(
-        R_b_ee, p_b_tool, v_b, w_b, q, qd, p_lab_mount, R_ee_tool, R_lab_S, p_lab_S
+    ct, st = joint_cos_sin(dh, q)
+    return robot_tool_state_cs(
+        dh, ct, st, q, qd, p_lab_mount, R_ee_tool, p_ee_tool, R_lab_S, p_lab_S
     )
 
 
@@ -84,16 +84,6 @@ def robot_tool_state_cs(
     """:func:`robot_tool_state` with the joint angles' cosines ``ct`` and sines ``st``
     (6-tuples, of ``q_i + theta_offset_i``) given. Real-time safe."""
     R_b_ee, p_b_ee, p_b_tool, v_b, w_b = fk_point_twist_cs(dh, ct, st, qd, p_ee_tool)
-    return _tool_state_from_flange(
-        R_b_ee, p_b_tool, v_b, w_b, q, qd, p_lab_mount, R_ee_tool, R_lab_S, p_lab_S
-    )
-
-
-@kernel
-def _tool_state_from_flange(
-    R_b_ee, p_b_tool, v_b, w_b, q, qd, p_lab_mount, R_ee_tool, R_lab_S, p_lab_S
-):  # fmt: skip
-    """Base-frame flange pose and tool twist -> tool pose and twist in the sensor frame."""
     v_lab = (v_b[0] + qd[6], v_b[1], v_b[2])
     p_lab_tool = (
         p_b_tool[0] + p_lab_mount[0] + q[6],

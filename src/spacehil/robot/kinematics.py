@@ -134,6 +134,8 @@ __all__ = [
     "fk_array",
     "point_velocity",
     "fk_point_twist",
+    "fk_point_twist_cs",
+    "joint_cos_sin",
     "ik_branch",
     "nearest_in_limits",
     "ik_all",
@@ -406,13 +408,20 @@ def fk_point_twist(dh, q, qd, p_ee_point):
     -----
     Real-time safe (tuples only, no allocation).
     """
+    ct, st = joint_cos_sin(dh, q)
+    return fk_point_twist_cs(dh, ct, st, qd, p_ee_point)
+
+
+@kernel
+def joint_cos_sin(dh, q):
+    """``(cos, sin)`` 6-tuples of the chain's angles ``q_i + theta_offset_i``. Real-time safe."""
     s0, c0 = sincos(q[0] + dh[0, 3])
     s1, c1 = sincos(q[1] + dh[1, 3])
     s2, c2 = sincos(q[2] + dh[2, 3])
     s3, c3 = sincos(q[3] + dh[3, 3])
     s4, c4 = sincos(q[4] + dh[4, 3])
     s5, c5 = sincos(q[5] + dh[5, 3])
-    return fk_point_twist_cs(dh, (c0, c1, c2, c3, c4, c5), (s0, s1, s2, s3, s4, s5), qd, p_ee_point)
+    return (c0, c1, c2, c3, c4, c5), (s0, s1, s2, s3, s4, s5)
 
 
 @kernel
