@@ -289,6 +289,101 @@ def test_incremental_joint_sines_keep_the_facility_fk_exact_to_rounding():
     assert worst_q < 1e-13, f"tool attitude off by {worst_q:.2e}"
 
 
+def _tool_pose_of(m, q7):
+    from spacehil.facility import robot_tool_state
+
+    R, p, _, _ = robot_tool_state(
+        m.dh, np.ascontiguousarray(q7), np.zeros(7), m.p_lab_mount, m.R_ee_tool, m.p_ee_tool,
+        m.R_lab_S, m.p_lab_S,
+    )  # fmt: skip
+    return np.array(R), np.array(p)
+
+
+def test_incremental_ik_steps_render_the_commanded_pose_exactly_to_rounding():
+    """The IK fast path steps each joint by the small angle between consecutive
+    ticks' IK pairs (exact atan2 only every IK_EXACT_EVERY ticks): over a whole
+    run the forward kinematics of each logged command is the pose it was
+    computed for, the next row's desired pose."""
+    from spacehil.loop import IK_EXACT_EVERY
+
+    res = spacehil.run(SCENARIOS / "virtual_wall.toml", "paper", truth=False, duration_s=6.0)
+    m = build_model(res.scenario)
+    log = res.log
+    q_cols = [col(f"q{j}_cmd_rad") for j in range(1, 7)] + [col("rail_cmd_m")]
+    rows = range(0, len(log) - 1, 29)  # every phase of the exact/incremental cycle
+    assert len(rows) > 4 * IK_EXACT_EVERY // 29
+    worst_p = worst_R = 0.0
+    for i in rows:
+        R, p = _tool_pose_of(m, log[i, q_cols])
+        worst_p = max(
+            worst_p, float(np.abs(p - log[i + 1, col("des_x_m") : col("des_z_m") + 1]).max())
+        )
+        q_des = log[i + 1, col("des_qw") : col("des_qz") + 1]
+        R_des = np.array(spacehil.math3d.quat_to_mat(tuple(q_des))).reshape(3, 3)
+        worst_R = max(worst_R, float(np.abs(R.reshape(3, 3) - R_des).max()))
+    assert worst_p < 1e-13, f"tool position off by {worst_p:.2e} m"
+    assert worst_R < 1e-13, f"tool attitude off by {worst_R:.2e}"
+
+
+def test_ik_fast_path_matches_the_exact_ik_on_every_kind_of_step():
+    """Small steps take the incremental path (the age counts down), a step
+    above IK_INCREMENT_MAX the exact atan2 for that joint; either way the
+    command equals the exact IK of the pose to rounding, and the exact
+    re-anchoring comes every IK_EXACT_EVERY ticks."""
+    from spacehil.loop import (
+        IK_EXACT_EVERY,
+        IK_FAST_PATH_MAX_STEP,
+        IK_INCREMENT_MAX,
+        command_from_pose,
+    )
+    from spacehil.math3d import mat_mul, quat_exp, quat_to_mat
+    from spacehil.model import I_IK_AGE
+    from spacehil.robot.kinematics import solve_ik
+
+    sc = load_scenario(SCENARIOS / "virtual_wall.toml")
+    m = build_model(sc)
+    d = make_data(sc, m)
+    assert preroll(m, d, preroll_ticks(sc)) == 0
+    R0, p0 = _tool_pose_of(m, d.q_cmd.copy())
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    big = IK_EXACT_EVERY + 3
+    steps = [2e-4] * big + [1.2 * IK_INCREMENT_MAX] + [1e-4] * 3 + [0.03] + [1e-4] * 2
+    angle, ages, moved, worst = 0.0, [], [], 0.0
+    for step in steps:
+        angle += step
+        dR = quat_to_mat(quat_exp(tuple(angle * axis)))
+        R = mat_mul(tuple(R0), dR)
+        p = tuple(p0 + angle * np.array([0.05, 0.02, -0.03]))
+        q_prev = d.q_cmd.copy()
+        assert command_from_pose(m.arr[0], d.arr[0], R, p) == 0
+        moved.append(float(np.abs(d.q_cmd[:6] - q_prev[:6]).max()))
+        ages.append(int(d.ints[I_IK_AGE]))
+        # the exact IK of the same flange pose, from the same reference
+        R_lab_S, p_lab_S = np.array(m.R_lab_S).reshape(3, 3), np.array(m.p_lab_S)
+        R_lab_tool = R_lab_S @ np.array(R).reshape(3, 3)
+        p_lab_tool = R_lab_S @ np.array(p) + p_lab_S
+        R_tool_ee = np.array(m.R_tool_ee).reshape(3, 3)
+        T = np.eye(4)
+        T[:3, :3] = R_lab_tool @ R_tool_ee
+        T[:3, 3] = R_lab_tool @ np.array(m.p_tool_ee) + p_lab_tool - m.p_lab_mount
+        T[0, 3] -= d.q_cmd[6]
+        q_exact = solve_ik(m.dh, T, q_prev[:6], m.q_limits)
+        worst = max(worst, float(np.abs(d.q_cmd[:6] - q_exact).max()))
+    assert worst < 1e-13, f"fast-path IK off the exact IK by {worst:.2e} rad"
+    # exact at the first call, then counting down; re-anchored when it reaches 0
+    assert ages[0] == IK_EXACT_EVERY - 1
+    assert ages[1:IK_EXACT_EVERY] == list(range(IK_EXACT_EVERY - 2, -1, -1))
+    assert ages[IK_EXACT_EVERY] == IK_EXACT_EVERY - 1
+    # a larger step: exact atan2 for the joints it moved more than the bound,
+    # still on the fast path (the branch kept, the age counting down)
+    assert IK_FAST_PATH_MAX_STEP > moved[big] > IK_INCREMENT_MAX
+    assert ages[big] == ages[big - 1] - 1
+    # a step beyond the fast path's: all branches searched, then exact again
+    jump = big + 4
+    assert moved[jump] > IK_FAST_PATH_MAX_STEP
+    assert ages[jump] == 0 and ages[jump + 1] == IK_EXACT_EVERY - 1
+
+
 def test_the_same_kernels_run_as_plain_python_with_numba_disabled():
     """NUMBA_DISABLE_JIT=1 (for debugging) runs the very same kernels as Python;
     through the first contact they give the compiled loop's log (to rounding:

@@ -204,3 +204,56 @@ def test_collision_table_pairs_and_cov_error():
     assert rows[0]["cov_error"] == pytest.approx(abs(1.35 - 0.0196 / 0.02)), "|dCoV|"
     assert math.isnan(rows[1]["cov"]) and math.isnan(rows[1]["cov_error"]), "missing rendered"
     assert rows[1]["truth_cov"] == pytest.approx(0.0193 / 0.02), "truth CoV of row 2"
+
+
+def _tracker_ref(gate, fmag, ftrue, upd, c_hat):
+    """Plain loop: per finished collision (start, end, finite peak of fmag and
+    ftrue over [start, end)); identifier updates and negative estimates."""
+    out, start = [], None
+    for i, g in enumerate(gate):
+        if g > 0.5 and start is None:
+            start = i
+        elif g <= 0.5 and start is not None:
+            fin = [x for x in fmag[start:i] if math.isfinite(x)]
+            tin = [x for x in ftrue[start:i] if math.isfinite(x)]
+            out.append((start, i, max(fin, default=-math.inf), max(tin, default=-math.inf)))
+            start = None
+    n_upd = sum(1 for u in upd if u > 0.5)
+    n_neg = sum(1 for u, c in zip(upd, c_hat, strict=True) if u > 0.5 and c < 0.0)
+    return out, n_upd, n_neg
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.tuples(st.booleans(), st.floats(0.0, 100.0), st.booleans()), max_size=80),
+    st.lists(st.integers(1, 20), min_size=1, max_size=10),
+)
+def test_tracker_fed_in_chunks_equals_a_plain_pass(ticks, cuts):
+    """The collision tracker fed chunk by chunk (any chunk edges, collisions
+    across them, NaN samples from a sensor fault) finds the collisions, their
+    finite peaks and the identifier counts of a plain loop over the whole run."""
+    from spacehil.metrics import CollisionTracker
+
+    n = len(ticks)
+    gate = np.array([1.0 if g else 0.0 for g, _, _ in ticks])
+    fmag = np.array([f for _, f, _ in ticks])
+    fmag[[i for i, (_, _, bad) in enumerate(ticks) if bad]] = np.nan
+    ftrue = 0.5 * np.nan_to_num(fmag, nan=3.0)
+    upd = (np.arange(n) % 3 == 0).astype(float)
+    c_hat = np.where(np.arange(n) % 2 == 0, -1.0, 1.0)
+    t = np.arange(n) * DT
+    speed = np.full(n, 0.01)
+    tr = CollisionTracker(F_OFF, 0.02)
+    a = 0
+    for c in cuts * (n // max(1, sum(cuts)) + 1):
+        b = min(n, a + c)
+        s = slice(a, b)
+        tr.update(t[s], gate[s], fmag[s], speed[s], ftrue[s], fmag[s], c_hat[s], upd[s])
+        a = b
+        if a >= n:
+            break
+    ref, n_upd, n_neg = _tracker_ref(gate, fmag, ftrue, upd, c_hat)
+    recs = tr.records()
+    got = [(r["i_start"], r["i_end"], r["peak_force_N"], r["peak_true_force_N"]) for r in recs]
+    assert got == ref
+    assert (tr.n_updates, tr.n_negative) == (n_upd, n_neg)

@@ -70,6 +70,7 @@ from .model import (
     I_BRANCH,
     I_CMD_HEAD,
     I_FK_AGE,
+    I_IK_AGE,
     I_IN_CONTACT,
     I_LIMITED_AXIS_TICKS,
     I_RAIL_FAULTS,
@@ -85,13 +86,14 @@ from .robot.kinematics import (
     IK_UNREACHABLE,
     branch_of,
     ik_all,
-    ik_branch,
+    ik_branch_pairs,
     nearest_in_limits,
     select_solution,
+    wrap_angle,
 )
 from .robot.rail import rail_command, rail_initial
 from .sensor import sensor_measure
-from .trig import sincos
+from .trig import atan2, sincos
 
 __all__ = [
     "COLUMNS",
@@ -122,6 +124,16 @@ __all__ = [
 #: speed); a larger one means a singularity or a branch change, and all
 #: branches are searched.
 IK_FAST_PATH_MAX_STEP = 0.05
+
+#: On the fast path each joint steps from the previous command by the small
+#: angle between the previous and the new IK pair (:func:`_ik_fast`), a
+#: division and a short series instead of an ``atan2``, for steps up to
+#: ``IK_INCREMENT_MAX`` [rad]; every ``IK_EXACT_EVERY`` ticks, after a branch
+#: search and for larger steps the angles are the exact ``atan2`` of the pairs.
+#: In between, rounding drifts by about one ulp a tick (tested).
+IK_EXACT_EVERY = 64
+IK_INCREMENT_MAX = 0.01
+_R3, _R5, _R7, _R9 = 1.0 / 3.0, 1.0 / 5.0, 1.0 / 7.0, 1.0 / 9.0
 
 STATUS_OK = 0
 STATUS_UNREACHABLE = 1
@@ -254,6 +266,53 @@ def command_from_bodies(m, d, bodies):
 
 
 @kernel
+def _ik_fast(m, d, R_lab_ee, p_b_ee, b):
+    """The IK fast path of :func:`command_from_pose`: branch ``b`` only.
+
+    Writes the joint vector to ``d.q_sel`` and returns True if the branch has
+    a solution within the joint limits, every joint within
+    ``IK_FAST_PATH_MAX_STEP`` of the previous command ``d.q_cmd``; else False.
+    With a valid previous pair ``(y0, x0)`` of a joint (``d.ik_yx``), its new
+    angle is ``q_cmd + delta``, ``tan(delta) = (y x0 - x y0) / (x x0 + y y0)``
+    (the angle between the pairs), ``delta`` by the series of ``atan`` to
+    ``t^9`` (exact to rounding for ``|t| <= IK_INCREMENT_MAX``); otherwise the
+    exact ``atan2``, wrapped and shifted into the limits nearest ``q_cmd``
+    (:func:`~spacehil.robot.kinematics.nearest_in_limits`). Real-time safe.
+    """
+    ok, P = ik_branch_pairs(m.dh, R_lab_ee, p_b_ee, d.q_cmd, b)
+    if ok == 0:
+        return False
+    exact = d.ints[I_IK_AGE] <= 0
+    fast = True
+    for j in range(6):
+        y = P[2 * j]
+        x = P[2 * j + 1]
+        q0 = d.q_cmd[j]
+        lo, hi = m.q_limits[j, 0], m.q_limits[j, 1]
+        incremental = False
+        if not exact:
+            y0, x0 = d.ik_yx[j, 0], d.ik_yx[j, 1]
+            num = y * x0 - x * y0
+            den = x * x0 + y * y0
+            if den > 0.0 and abs(num) <= IK_INCREMENT_MAX * den:
+                t = num / den
+                t2 = t * t
+                delta = t * (1.0 - t2 * (_R3 - t2 * (_R5 - t2 * (_R7 - t2 * _R9))))
+                v = q0 + delta
+                inside = v >= lo and v <= hi
+                incremental = True
+        if not incremental:
+            v, inside = nearest_in_limits(wrap_angle(atan2(y, x) - m.dh[j, 3]), q0, lo, hi)
+        d.q_sel[j] = v
+        d.ik_yx[j, 0] = y
+        d.ik_yx[j, 1] = x
+        if not inside or abs(v - q0) > IK_FAST_PATH_MAX_STEP:
+            fast = False
+    d.ints[I_IK_AGE] = (IK_EXACT_EVERY - 1 if exact else d.ints[I_IK_AGE] - 1) if fast else 0
+    return fast
+
+
+@kernel
 def command_from_pose(m, d, R_S_tool, p_S_tool):
     """Joint + rail command that renders the tool pose ``T_S_tool`` (step 7).
 
@@ -291,17 +350,7 @@ def command_from_pose(m, d, R_S_tool, p_S_tool):
     # within limits and a small step away (away from singularities it is the
     # nearest solution); otherwise all branches and the nearest one
     b = d.ints[I_BRANCH]
-    fast = False
-    # (row 0 of the all-branch scratch: the same argument type as in ik_all, so
-    # ik_branch compiles once)
-    if b >= 0 and ik_branch(m.dh, R_lab_ee, p_b_ee, d.q_cmd, b, d.ik_q[0]) == 1:
-        fast = True
-        for j in range(6):
-            lo, hi = m.q_limits[j, 0], m.q_limits[j, 1]
-            v, inside = nearest_in_limits(d.ik_q[0, j], d.q_cmd[j], lo, hi)
-            d.q_sel[j] = v
-            if not inside or abs(v - d.q_cmd[j]) > IK_FAST_PATH_MAX_STEP:
-                fast = False
+    fast = b >= 0 and _ik_fast(m, d, R_lab_ee, p_b_ee, b)
     if not fast:
         ik_all(m.dh, R_lab_ee, p_b_ee, d.q_cmd, d.ik_q, d.ik_ok)
         st = select_solution(d.ik_q, d.ik_ok, d.q_cmd, m.q_limits, m.ik_weights, d.q_sel)
@@ -310,6 +359,7 @@ def command_from_pose(m, d, R_S_tool, p_S_tool):
         if st == IK_JOINT_LIMIT:
             return STATUS_JOINT_LIMIT
         d.ints[I_BRANCH] = branch_of(m.dh, d.q_sel)
+        d.ints[I_IK_AGE] = 0  # d.ik_yx is not this solution's: exact next tick
     for j in range(6):
         d.q_cmd[j] = d.q_sel[j]
     d.q_cmd[6] = s_cmd
@@ -465,6 +515,7 @@ def _preroll(M, D, n_warm):
     d.ints[I_RAIL_FAULTS] = 0
     d.ints[I_REL_VALID] = 0
     d.ints[I_FK_AGE] = 0  # the facility's joint sines and cosines: exact at the first tick
+    d.ints[I_IK_AGE] = 0  # and the IK angles
     return STATUS_OK
 
 

@@ -23,6 +23,8 @@ Offline analysis (numpy), not real-time.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ._jit import kernel
@@ -60,37 +62,58 @@ def contact_intervals(in_contact: np.ndarray) -> list[tuple[int, int]]:
     return out
 
 
-def _finite_max(x: np.ndarray) -> float:
-    x = np.asarray(x)
-    ok = np.isfinite(x)
-    return float(x[ok].max()) if ok.any() else -np.inf
+_EMPTY = np.empty(0)
 
 
 @kernel
-def _scan_gate(in_contact, fmag, force_off, was_in, last_free, ev):
-    """One pass over a chunk: the gate's transitions and the last free-flight tick.
+def _scan_gate(in_contact, fmag, ftrue, upd, c_hat, force_off, was_in, last_free, ev, seg_max):
+    """One pass over a chunk: the gate's transitions, the last free-flight tick,
+    the segments' peak forces and the identifier's update counts.
 
     ``ev[:n]`` (returned ``n``) are the transitions in order, coded
     ``2 i + 1`` for a contact start at ``i`` and ``2 i`` for an end;
     ``last_free[i]`` is the last index ``<= i`` with ``fmag < force_off``
-    (-1 if none in this chunk).
+    (-1 if none in this chunk). ``seg_max[k]`` is the largest finite
+    ``(fmag, ftrue)`` from transition ``k - 1`` (or the chunk's start) up to,
+    not including, transition ``k`` (or the chunk's end, ``k = n``); ``-inf``
+    where none is finite (a sensor fault is skipped, not propagated).
+    ``upd`` and ``c_hat`` may be empty (no counts). Returns ``(n, updates,
+    updates with c_hat < 0)``.
     """
     n_ev = 0
     prev = was_in
     lf = -1
+    m_f = -np.inf
+    m_t = -np.inf
+    n_upd = 0
+    n_neg = 0
+    count = upd.shape[0] > 0
     for i in range(in_contact.shape[0]):
         c = in_contact[i] > 0.5
-        if c and not prev:
-            ev[n_ev] = 2 * i + 1
+        if c != prev:
+            ev[n_ev] = 2 * i + 1 if c else 2 * i
+            seg_max[n_ev, 0] = m_f
+            seg_max[n_ev, 1] = m_t
             n_ev += 1
-        elif prev and not c:
-            ev[n_ev] = 2 * i
-            n_ev += 1
+            m_f = -np.inf
+            m_t = -np.inf
         prev = c
-        if fmag[i] < force_off:
+        f = fmag[i]
+        if f < force_off:
             lf = i
         last_free[i] = lf
-    return n_ev
+        if math.isfinite(f) and f > m_f:
+            m_f = f
+        g = ftrue[i]
+        if math.isfinite(g) and g > m_t:
+            m_t = g
+        if count and upd[i] > 0.5:
+            n_upd += 1
+            if c_hat[i] < 0.0:
+                n_neg += 1
+    seg_max[n_ev, 0] = m_f
+    seg_max[n_ev, 1] = m_t
+    return n_ev, n_upd, n_neg
 
 
 class CollisionTracker:
@@ -124,18 +147,25 @@ class CollisionTracker:
             return
         in_contact = np.ascontiguousarray(in_contact, dtype=np.float64)
         fmag = np.ascontiguousarray(fmag, dtype=np.float64)
+        ft = fmag if ftrue is None else np.ascontiguousarray(ftrue, dtype=np.float64)
+        if updated is None or c_hat is None:
+            upd = ch = _EMPTY
+            if updated is not None:
+                self.n_updates += int(np.count_nonzero(np.asarray(updated) > 0.5))
+        else:
+            upd = np.ascontiguousarray(updated, dtype=np.float64)
+            ch = np.ascontiguousarray(c_hat, dtype=np.float64)
         speed = np.asarray(speed)
         last_free = np.empty(n, dtype=np.int64)
         ev = np.empty(n, dtype=np.int64)
-        n_ev = _scan_gate(in_contact, fmag, self.force_off_N, self._in, last_free, ev)
-        if updated is not None:
-            upd = np.asarray(updated) > 0.5
-            self.n_updates += int(np.count_nonzero(upd))
-            if c_hat is not None:
-                self.n_negative += int(np.count_nonzero(upd & (np.asarray(c_hat) < 0.0)))
-        events = [(int(e >> 1), int(e & 1)) for e in ev[:n_ev]]
-        seg_start = 0
-        for i, is_start in events:
+        seg_max = np.empty((n + 1, 2))
+        n_ev, n_upd, n_neg = _scan_gate(
+            in_contact, fmag, ft, upd, ch, self.force_off_N, self._in, last_free, ev, seg_max
+        )
+        self.n_updates += int(n_upd)
+        self.n_negative += int(n_neg)
+        for k in range(n_ev):
+            i, is_start = int(ev[k] >> 1), int(ev[k] & 1)
             if is_start:
                 j = last_free[i - 1] if i > 0 else -1
                 if j >= 0:
@@ -151,9 +181,8 @@ class CollisionTracker:
                     "peak_force_N": -np.inf,
                     "peak_true_force_N": -np.inf,
                 }
-                seg_start = i
             elif self._open is not None:
-                self._peaks(fmag, ftrue, seg_start, i)
+                self._peaks(seg_max[k], ftrue is not None)
                 rec = self._open
                 rec["i_end"] = self._n + i
                 rec["t_end_s"] = float(t_s[i])
@@ -167,19 +196,18 @@ class CollisionTracker:
                 self._records.append(rec)
                 self._open = None
         if self._open is not None:  # still in contact at the chunk's end
-            self._peaks(fmag, ftrue, seg_start, n)
+            self._peaks(seg_max[n_ev], ftrue is not None)
         if last_free[-1] >= 0:
             self._free_speed = float(speed[last_free[-1]])
         self._in = bool(in_contact[-1] > 0.5)
         self._n += n
 
-    def _peaks(self, fmag, ftrue, a, b):
-        """Running peaks; a non-finite sample (a sensor fault) is skipped, not propagated."""
-        if b > a:
-            o = self._open
-            o["peak_force_N"] = max(o["peak_force_N"], _finite_max(fmag[a:b]))
-            if ftrue is not None:
-                o["peak_true_force_N"] = max(o["peak_true_force_N"], _finite_max(ftrue[a:b]))
+    def _peaks(self, seg_max, has_true):
+        """Running peaks from a segment's finite maxima (:func:`_scan_gate`)."""
+        o = self._open
+        o["peak_force_N"] = max(o["peak_force_N"], float(seg_max[0]))
+        if has_true:
+            o["peak_true_force_N"] = max(o["peak_true_force_N"], float(seg_max[1]))
 
     def records(self) -> list[dict]:
         """The finished collisions (an open one is not reported), with CoV and CoF."""

@@ -70,6 +70,7 @@ __all__ = [
     "I_REL_VALID",
     "I_RAIL_PLACED",
     "I_FK_AGE",
+    "I_IK_AGE",
     "F_E_PORT",
     "F_E_PORT_ACT",
 ]
@@ -180,7 +181,8 @@ DATA_DTYPE = np.dtype(
         ("rel", F8, (48,)),
         ("fk_th", F8, (6,)),  # joint angles (q_act + DH offset) of fk_sc
         ("fk_sc", F8, (6, 2)),  # their sin, cos (facility FK, updated incrementally)
-        ("ints", I8, (12,)),  # counters, I_* indices
+        ("ik_yx", F8, (6, 2)),  # IK pairs (y, x) of the last command (loop's fast path)
+        ("ints", I8, (13,)),  # counters, I_* indices
         ("floats", F8, (2,)),  # accumulators, F_* indices
     ],
     align=True,
@@ -260,7 +262,8 @@ I_BRANCH = 8  # IK branch of the last command (-1: unknown)
 I_REL_VALID = 9  # 1 if Data.rel holds the current relative tool state
 I_RAIL_PLACED = 10  # 1 once the rail was placed (first command: mid-band)
 I_FK_AGE = 11  # ticks until fk_sc is recomputed exactly (0: now)
-N_INTS = 12
+I_IK_AGE = 12  # ticks the IK fast path may still step incrementally (0: exact now)
+N_INTS = 13
 # indices into Data.floats
 F_E_PORT = 0
 F_E_PORT_ACT = 1
@@ -497,10 +500,11 @@ def make_data(sc: Scenario, m: Model) -> Data:
         id_zi=z((6, 2)),
         fk_th=z(6),
         fk_sc=z((6, 2)),
+        ik_yx=z((6, 2)),
         id_dbuf=z((MAX_DELAY_TICKS + 1, 6)),
         id_buf=z((MAX_INCREMENT_TICKS + 1, 9)),
         po=z(PO_STATE_SIZE),
         rel=z(48),
-        ints=np.array([0] * I_BRANCH + [-1, 0, 0, 0], dtype=np.int64),
+        ints=np.array([0] * I_BRANCH + [-1] + [0] * (N_INTS - I_BRANCH - 1), dtype=np.int64),
         floats=z(N_FLOATS),
     )

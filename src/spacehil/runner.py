@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 import threading
@@ -271,14 +272,18 @@ class _NoiseAhead:
     runs the previous one (both release the GIL).
 
     The draws are the same, in the same order, as one ``rng.standard_normal``
-    per chunk in sequence. The first chunk is short so the loop starts at once.
-    Given the whole run's ``log`` buffer, the thread also writes one zero per
-    memory page of the next chunk's rows: the operating system maps and zeroes
-    fresh pages on their first write, and this way it does so on the other
-    core, not inside the loop (the loop then overwrites every value).
+    per chunk in sequence. The first chunk is short and drawn at once, here,
+    so the loop starts at once; the next ones grow by ``GROWTH`` up to
+    :data:`CHUNK_TICKS`, so each is drawn in less time than the loop takes for
+    the one before. Given the whole run's ``log`` buffer, the thread also
+    writes one zero per memory page of the next chunk's rows: the operating
+    system maps and zeroes fresh pages on their first write, and this way it
+    does so on the other core, not inside the loop (the loop then overwrites
+    every value).
     """
 
-    FIRST = 1024
+    FIRST = 256
+    GROWTH = 4
     PAGE_DOUBLES = 512  # 4 KiB
 
     def __init__(self, rng: np.random.Generator, n: int, log: np.ndarray | None = None):
@@ -286,12 +291,11 @@ class _NoiseAhead:
         self.n = n
         self.left = n
         self.log = log
-        self.pool = None
-        if DRAW_NOISE_AHEAD:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="spacehil-noise")
-        self.pending = self._submit(min(self.FIRST, CHUNK_TICKS))
+        self.pool = _noise_pool() if DRAW_NOISE_AHEAD else None
+        self.size = min(self.FIRST, CHUNK_TICKS)
+        first = min(self.size, n)
+        self.left -= first
+        self.pending = ("now", self.rng.standard_normal((first, 6))) if first > 0 else None
 
     def _draw(self, size: int, start: int = 0) -> np.ndarray:
         if self.log is not None and self.pool is not None:
@@ -311,14 +315,45 @@ class _NoiseAhead:
         p = self.pending
         if p is None:
             noise = np.zeros((0, 6))
+        elif isinstance(p, tuple):  # the first chunk, drawn in __init__
+            noise = p[1]
         else:
             noise = p.result() if self.pool is not None else self._draw(p)
-        self.pending = self._submit(CHUNK_TICKS)
+        self.size = min(self.size * self.GROWTH, CHUNK_TICKS)
+        self.pending = self._submit(self.size)
         return noise
 
     def close(self) -> None:
-        if self.pool is not None:
-            self.pool.shutdown(wait=True, cancel_futures=True)
+        """Let a draw still in flight (a run that stopped early) finish, so it
+        touches neither the generator nor the log after the run."""
+        p, self.pending = self.pending, None
+        if self.pool is not None and p is not None and not isinstance(p, tuple):
+            if not p.cancel():
+                p.result()
+
+
+_POOL = None
+
+
+def _noise_pool():
+    """The one thread that draws noise ahead, started on first use and kept
+    for the process's later runs (starting a thread per run costs more than a
+    short run's draws); a forked child starts its own."""
+    global _POOL
+    if _POOL is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="spacehil-noise")
+    return _POOL
+
+
+def _forget_pool() -> None:
+    global _POOL
+    _POOL = None
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pool)
 
 
 _T = {name: i for i, name in enumerate(TRACK_ROWS)}

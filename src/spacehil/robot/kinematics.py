@@ -137,6 +137,7 @@ __all__ = [
     "fk_point_twist_cs",
     "joint_cos_sin",
     "ik_branch",
+    "ik_branch_pairs",
     "nearest_in_limits",
     "ik_all",
     "select_solution",
@@ -494,19 +495,29 @@ def ik_all(dh, R_base_ee, p_base_ee, q_ref, out_q, out_ok):
 
 
 @kernel
-def ik_branch(dh, R_base_ee, p_base_ee, q_ref, branch, out):
-    """The closed-form IK solution of one branch, or none (inverse of Eq. 2).
+def ik_branch_pairs(dh, R_base_ee, p_base_ee, q_ref, branch):
+    """The geometry of one IK branch (inverse of Eq. 2) up to, not including, its ``atan2``.
 
     Branch index (bit 0 shoulder, bit 1 elbow, bit 2 wrist; module doc).
     Wrist centre ``p - d6 z6``; shoulder angle from its azimuth; elbow by the
     law of cosines with the elbow offset ``a3``; wrist from ``R_3_6`` with
     flip/no-flip; at the wrist singularity ``theta4 = q_ref[3]``, at the
-    shoulder singularity ``theta1 = q_ref[0]``. No trigonometric calls other
-    than the six ``atan2`` that give the joint angles: the cosines and sines
-    the chain needs follow from the geometry (``cos t1 = x_w / rho``,
-    ``cos g`` from the law of cosines, angle sums by the addition theorems).
-    Writes ``out`` (6,) and returns 1, or returns 0 if the branch has no
-    solution. Real-time safe.
+    shoulder singularity ``theta1 = q_ref[0]``. No trigonometric calls: the
+    cosines and sines the chain needs follow from the geometry
+    (``cos t1 = x_w / rho``, ``cos g`` from the law of cosines, angle sums by
+    the addition theorems).
+
+    Returns
+    -------
+    ok : int
+        1, or 0 if the branch has no solution (then ``pairs`` are zeros).
+    pairs : tuple of 12 float
+        ``(y_1, x_1, ..., y_6, x_6)``: ``theta_j = atan2(y_j, x_j)`` (mod 2 pi)
+        is the DH joint angle ``q_j + theta_offset_j``. The pairs are not
+        normalised (their ratio is what counts); the branch's pi shifts are
+        sign flips of both. :func:`ik_branch` turns them into angles; the HIL
+        loop's fast path takes the small angle between consecutive ticks'
+        pairs instead. Real-time safe.
     """
     sh = branch & 1
     el = (branch >> 1) & 1
@@ -523,28 +534,26 @@ def ik_branch(dh, R_base_ee, p_base_ee, q_ref, branch, out):
     zw = p_base_ee[2] - d6 * R[8]
     rho = math.sqrt(xw * xw + yw * yw)
     if rho < SHOULDER_SINGULARITY_TOL:
-        t1 = q_ref[0] + dh[0, 3] + _PI * sh
-        c1 = math.cos(t1)
-        s1 = math.sin(t1)
+        s1, c1 = sincos(q_ref[0] + dh[0, 3] + _PI * sh)
+        X = xw * c1 + yw * s1 - a1
     else:
         r_rho = 1.0 / rho
         c1 = xw * r_rho
         s1 = yw * r_rho
-        t1 = atan2(yw, xw)
+        X = rho - a1  # = xw c1 + yw s1 - a1
         if sh == 1:
-            t1 += _PI
             c1 = -c1
             s1 = -s1
+            X = -rho - a1
     L2 = a3 * a3 + d4 * d4
-    L = math.sqrt(L2)
-    r_L = 1.0 / L
+    r_L = 1.0 / math.sqrt(L2)
     cb = a3 * r_L  # cos, sin of beta = atan2(d4, a3)
     sb = d4 * r_L
-    X = xw * c1 + yw * s1 - a1
     Y = d1 - zw
-    cg = (X * X + Y * Y - a2 * a2 - L2) * r_L / (2.0 * a2)
+    rp2 = X * X + Y * Y
+    cg = (rp2 - a2 * a2 - L2) * r_L * (0.5 / a2)
     if cg > 1.0 + _REACH_COS_TOL or cg < -1.0 - _REACH_COS_TOL:
-        return 0
+        return 0, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     if cg > 1.0:
         cg = 1.0
     elif cg < -1.0:
@@ -555,18 +564,24 @@ def ik_branch(dh, R_base_ee, p_base_ee, q_ref, branch, out):
     # t3 = +-g - beta
     c3 = cg * cb + sg * sb
     s3 = sg * cb - cg * sb
-    t3 = atan2(s3, c3)
     u = a3 * c3 - d4 * s3
     v = a3 * s3 + d4 * c3
-    # t2 = phi - psi, phi = atan2(Y, X), psi = atan2(v, a2 + u)
-    rp = math.sqrt(X * X + Y * Y)
-    cp, sp = (X * (1.0 / rp), Y * (1.0 / rp)) if rp > 0.0 else (1.0, 0.0)
+    # t2 = phi - psi, phi = atan2(Y, X), psi = atan2(v, a2 + u): by the
+    # addition theorem, with one normalisation for both
     w2 = a2 + u
-    rq = math.sqrt(v * v + w2 * w2)
-    cq, sq = (w2 * (1.0 / rq), v * (1.0 / rq)) if rq > 0.0 else (1.0, 0.0)
-    c2 = cp * cq + sp * sq
-    s2 = sp * cq - cp * sq
-    t2 = atan2(s2, c2)
+    rq2 = v * v + w2 * w2
+    n2 = rp2 * rq2
+    if n2 > 0.0:
+        r_n = 1.0 / math.sqrt(n2)
+        c2 = (X * w2 + Y * v) * r_n
+        s2 = (Y * w2 - X * v) * r_n
+    else:  # the wrist centre on the A2 axis, or the forearm folded onto it
+        rp = math.sqrt(rp2)
+        rq = math.sqrt(rq2)
+        cp, sp = (X / rp, Y / rp) if rp > 0.0 else (1.0, 0.0)
+        cq, sq = (w2 / rq, v / rq) if rq > 0.0 else (1.0, 0.0)
+        c2 = cp * cq + sp * sq
+        s2 = sp * cq - cp * sq
     # R_0_3 by the sparse link product
     I3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
     o = (0.0, 0.0, 0.0)
@@ -575,30 +590,42 @@ def ik_branch(dh, R_base_ee, p_base_ee, q_ref, branch, out):
     R03, o = _chain_link(R03, o, 0.0, dh[2, 1], 0.0, c3, s3)
     M = mat_T_mul(R03, R)
     s5 = math.sqrt(M[2] * M[2] + M[5] * M[5])
-    c5 = M[8]
     if s5 < WRIST_SINGULARITY_TOL:
-        t4 = q_ref[3] + dh[3, 3]
-        c4 = math.cos(t4)
-        s4 = math.sin(t4)
+        s4, c4 = sincos(q_ref[3] + dh[3, 3])
         r02 = c4 * M[2] + s4 * M[5]
         r10 = -s4 * M[0] + c4 * M[3]
         r11 = -s4 * M[1] + c4 * M[4]
-        t5 = atan2(-r02, M[8])
-        t6 = atan2(r10, r11)
+        y5, x5 = -r02, M[8]
+        y6, x6 = r10, r11
     else:
-        t5 = atan2(s5, c5)
-        t4 = atan2(-M[5], -M[2])
-        t6 = atan2(-M[7], M[6])
-        if wr == 1:
-            t4 += _PI
-            t5 = -t5
-            t6 += _PI
-    out[0] = wrap_angle(t1 - dh[0, 3])
-    out[1] = wrap_angle(t2 - dh[1, 3])
-    out[2] = wrap_angle(t3 - dh[2, 3])
-    out[3] = wrap_angle(t4 - dh[3, 3])
-    out[4] = wrap_angle(t5 - dh[4, 3])
-    out[5] = wrap_angle(t6 - dh[5, 3])
+        y4, x4 = -M[5], -M[2]
+        y5, x5 = s5, M[8]
+        y6, x6 = -M[7], M[6]
+        if wr == 1:  # theta4 + pi, -theta5, theta6 + pi
+            y4, x4 = -y4, -x4
+            y5 = -y5
+            y6, x6 = -y6, -x6
+        s4, c4 = y4, x4
+    return 1, (s1, c1, s2, c2, s3, c3, s4, c4, y5, x5, y6, x6)
+
+
+@kernel
+def ik_branch(dh, R_base_ee, p_base_ee, q_ref, branch, out):
+    """The closed-form IK solution of one branch, or none (inverse of Eq. 2).
+
+    :func:`ik_branch_pairs`, then one ``atan2`` per joint, less the DH offset,
+    wrapped to (-pi, pi]. Writes ``out`` (6,) and returns 1, or returns 0 if
+    the branch has no solution. Real-time safe.
+    """
+    ok, P = ik_branch_pairs(dh, R_base_ee, p_base_ee, q_ref, branch)
+    if ok == 0:
+        return 0
+    out[0] = wrap_angle(atan2(P[0], P[1]) - dh[0, 3])
+    out[1] = wrap_angle(atan2(P[2], P[3]) - dh[1, 3])
+    out[2] = wrap_angle(atan2(P[4], P[5]) - dh[2, 3])
+    out[3] = wrap_angle(atan2(P[6], P[7]) - dh[3, 3])
+    out[4] = wrap_angle(atan2(P[8], P[9]) - dh[4, 3])
+    out[5] = wrap_angle(atan2(P[10], P[11]) - dh[5, 3])
     return 1
 
 
