@@ -203,3 +203,28 @@ def test_units_of_identification_columns():
     assert unit_of("mea_Mz_Nm") == "N m"
     assert unit_of("mea_Fx_N") == "N"
     assert unit_of("in_contact") == "1"
+
+
+@pytest.mark.parametrize(
+    "argv,code,stream,text",
+    [
+        (["version"], 0, "stdout", spacehil.__version__),
+        (["run", "no_such_file.toml"], 2, "stderr", "scenario file not found"),
+    ],
+)
+def test_console_script_exits_with_the_commands_code_and_its_output_flushed(
+    argv, code, stream, text, tmp_path
+):
+    """The console script (``spacehil.cli:main``) skips the interpreter's
+    teardown with os._exit: the exit code and the buffered output (a pipe,
+    not a terminal) must still come through."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [sys.executable, "-c", "import sys; from spacehil.cli import main; "
+         f"sys.argv = ['spacehil', *{argv!r}]; main()"],
+        capture_output=True, text=True, cwd=tmp_path, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == code, proc.stderr
+    assert text in _flat(getattr(proc, stream)), f"{stream}: {getattr(proc, stream)!r}"

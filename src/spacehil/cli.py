@@ -402,5 +402,32 @@ def version() -> None:
     console.print(__version__)
 
 
+def main() -> None:
+    """The ``spacehil`` console script: the Typer app, then a prompt exit.
+
+    Once a command has done its work (its files written and closed, the plot
+    process joined), the interpreter's own teardown (numba's compiled code,
+    thousands of loaded modules) still takes about 0.4 s of the warm start-up;
+    after flushing stdout, stderr and logging this exits with ``os._exit``
+    instead. An exception that escapes a command takes the normal way out.
+    """
+    import logging
+    import os
+
+    try:
+        app()
+        code = 0
+    except SystemExit as exc:
+        if exc.code is None or isinstance(exc.code, int):
+            code = exc.code or 0
+        else:  # a message: the interpreter would print it and exit with 1
+            print(exc.code, file=sys.stderr)
+            code = 1
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    app()
+    main()
