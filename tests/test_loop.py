@@ -327,7 +327,7 @@ def test_incremental_ik_steps_render_the_commanded_pose_exactly_to_rounding():
 
 def test_ik_fast_path_matches_the_exact_ik_on_every_kind_of_step():
     """Small steps take the incremental path (the age counts down), a step
-    above IK_INCREMENT_MAX the exact atan2 for that joint; either way the
+    above IK_INCREMENT_MAX the exact atan2 (the age restarts); either way the
     command equals the exact IK of the pose to rounding, and the exact
     re-anchoring comes every IK_EXACT_EVERY ticks."""
     from spacehil.loop import (
@@ -374,10 +374,9 @@ def test_ik_fast_path_matches_the_exact_ik_on_every_kind_of_step():
     assert ages[0] == IK_EXACT_EVERY - 1
     assert ages[1:IK_EXACT_EVERY] == list(range(IK_EXACT_EVERY - 2, -1, -1))
     assert ages[IK_EXACT_EVERY] == IK_EXACT_EVERY - 1
-    # a larger step: exact atan2 for the joints it moved more than the bound,
-    # still on the fast path (the branch kept, the age counting down)
+    # a larger step: the exact atan2, still on the fast path (the branch kept)
     assert IK_FAST_PATH_MAX_STEP > moved[big] > IK_INCREMENT_MAX
-    assert ages[big] == ages[big - 1] - 1
+    assert ages[big - 1] < IK_EXACT_EVERY - 1 and ages[big] == IK_EXACT_EVERY - 1
     # a step beyond the fast path's: all branches searched, then exact again
     jump = big + 4
     assert moved[jump] > IK_FAST_PATH_MAX_STEP

@@ -11,7 +11,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import signal
 
-from spacehil.sensor import foh_lag_coefficients, lag_coefficient, sensor_measure
+from spacehil.sensor import (
+    foh_lag_coefficients,
+    lag_coefficient,
+    sensor_measure,
+    standard_normal_into,
+)
 
 T = 0.001  # s, the loop's sample time
 INF6 = np.full(6, np.inf)
@@ -317,3 +322,23 @@ def test_a_lag_decaying_to_zero_input_reaches_zero_not_a_subnormal():
     for _ in range(3000):
         y = s.a * y
     assert 0.0 < y < tiny
+
+
+@pytest.mark.parametrize("seed,shape", [(0, (1, 6)), (7, (1000, 6)), (2**40 + 3, (8192, 6))])
+def test_compiled_noise_draws_are_numpys_stream(seed, shape):
+    """The compiled draw gives the very numbers of ``Generator.standard_normal``,
+    in order, and leaves the generator where numpy would (the next draws agree)."""
+    a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+    got = standard_normal_into(a, np.empty(shape))
+    np.testing.assert_array_equal(got, b.standard_normal(shape))
+    np.testing.assert_array_equal(
+        standard_normal_into(a, np.empty((3, 6))), b.standard_normal((3, 6))
+    )
+
+
+def test_compiled_noise_draw_rejects_a_wrong_buffer():
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="C-contiguous float64"):
+        standard_normal_into(rng, np.empty((6, 4))[:, ::2])
+    with pytest.raises(ValueError, match="C-contiguous float64"):
+        standard_normal_into(rng, np.empty((4, 6), dtype=np.float32))

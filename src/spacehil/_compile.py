@@ -4,9 +4,10 @@ Numba compiles one function at a time, in the process that first calls it,
 and caches the result on disk. A cold :func:`spacehil.run` needs three
 compiled trees: the tick loop (``loop._run_ticks``), the pre-roll
 (``loop._preroll``, whose IK and rail share the tick's) and the ground
-truth's right-hand side. When the tick loop has no valid cache entry,
-:func:`start_side_compile` starts a second Python process that compiles the
-pre-roll and the truth while this one compiles the loop; whichever finishes
+truth's right-hand side (and the sensor noise's small draw kernel). When the
+tick loop has no valid cache entry, :func:`start_side_compile` starts a
+second Python process that compiles the pre-roll, the noise draw and the
+truth while this one compiles the loop; whichever finishes
 a shared function first writes it to the cache and the other loads it.
 
 Nothing depends on the side process: if it fails or is slow, this process
@@ -60,12 +61,16 @@ def start_side_compile(scenario_json: str) -> subprocess.Popen | None:
 
 def _side() -> None:
     """Entry of the side process: compile (and so cache) the pre-roll and the truth."""
+    import numpy as np
+
     from .config import Scenario
     from .loop import preroll
     from .model import build_model, make_data
     from .runner import simulate_scenario_truth
+    from .sensor import standard_normal_into
 
     sc = Scenario.model_validate_json(os.environ[_ENV])
     m = build_model(sc)
     preroll(m, make_data(sc, m), 2)
+    standard_normal_into(np.random.default_rng(0), np.empty((1, 6)))
     simulate_scenario_truth(sc.with_updates(duration_s=10 * sc.sample_time_s), m)

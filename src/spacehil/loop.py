@@ -272,42 +272,50 @@ def _ik_fast(m, d, R_lab_ee, p_b_ee, b):
     Writes the joint vector to ``d.q_sel`` and returns True if the branch has
     a solution within the joint limits, every joint within
     ``IK_FAST_PATH_MAX_STEP`` of the previous command ``d.q_cmd``; else False.
-    With a valid previous pair ``(y0, x0)`` of a joint (``d.ik_yx``), its new
-    angle is ``q_cmd + delta``, ``tan(delta) = (y x0 - x y0) / (x x0 + y y0)``
-    (the angle between the pairs), ``delta`` by the series of ``atan`` to
-    ``t^9`` (exact to rounding for ``|t| <= IK_INCREMENT_MAX``); otherwise the
-    exact ``atan2``, wrapped and shifted into the limits nearest ``q_cmd``
+    With valid previous pairs ``(y0, x0)`` (``d.ik_yx``) and every joint's
+    step within ``IK_INCREMENT_MAX``, each new angle is ``q_cmd + delta``,
+    ``tan(delta) = (y x0 - x y0) / (x x0 + y y0)`` (the angle between the
+    pairs), ``delta`` by the series of ``atan`` to ``t^9`` (exact to rounding
+    there). Otherwise (every ``IK_EXACT_EVERY`` ticks, after a branch search,
+    for a larger step) the exact ``atan2`` of each pair, wrapped and shifted
+    into the limits nearest ``q_cmd``
     (:func:`~spacehil.robot.kinematics.nearest_in_limits`). Real-time safe.
     """
     ok, P = ik_branch_pairs(m.dh, R_lab_ee, p_b_ee, d.q_cmd, b)
     if ok == 0:
         return False
     exact = d.ints[I_IK_AGE] <= 0
-    fast = True
-    for j in range(6):
-        y = P[2 * j]
-        x = P[2 * j + 1]
-        q0 = d.q_cmd[j]
-        lo, hi = m.q_limits[j, 0], m.q_limits[j, 1]
-        incremental = False
-        if not exact:
+    if not exact:  # one test for all joints, then a straight loop
+        for j in range(6):
+            y, x = P[2 * j], P[2 * j + 1]
             y0, x0 = d.ik_yx[j, 0], d.ik_yx[j, 1]
-            num = y * x0 - x * y0
             den = x * x0 + y * y0
-            if den > 0.0 and abs(num) <= IK_INCREMENT_MAX * den:
-                t = num / den
-                t2 = t * t
-                delta = t * (1.0 - t2 * (_R3 - t2 * (_R5 - t2 * (_R7 - t2 * _R9))))
-                v = q0 + delta
-                inside = v >= lo and v <= hi
-                incremental = True
-        if not incremental:
-            v, inside = nearest_in_limits(wrap_angle(atan2(y, x) - m.dh[j, 3]), q0, lo, hi)
-        d.q_sel[j] = v
-        d.ik_yx[j, 0] = y
-        d.ik_yx[j, 1] = x
-        if not inside or abs(v - q0) > IK_FAST_PATH_MAX_STEP:
-            fast = False
+            if not (den > 0.0 and abs(y * x0 - x * y0) <= IK_INCREMENT_MAX * den):
+                exact = True
+    fast = True
+    if exact:
+        for j in range(6):
+            q0 = d.q_cmd[j]
+            v, inside = nearest_in_limits(
+                wrap_angle(atan2(P[2 * j], P[2 * j + 1]) - m.dh[j, 3]),
+                q0, m.q_limits[j, 0], m.q_limits[j, 1],
+            )  # fmt: skip
+            d.q_sel[j] = v
+            if not inside or abs(v - q0) > IK_FAST_PATH_MAX_STEP:
+                fast = False
+    else:  # |delta| <= IK_INCREMENT_MAX, well within IK_FAST_PATH_MAX_STEP
+        for j in range(6):
+            y, x = P[2 * j], P[2 * j + 1]
+            y0, x0 = d.ik_yx[j, 0], d.ik_yx[j, 1]
+            t = (y * x0 - x * y0) / (x * x0 + y * y0)
+            t2 = t * t
+            v = d.q_cmd[j] + t * (1.0 - t2 * (_R3 - t2 * (_R5 - t2 * (_R7 - t2 * _R9))))
+            d.q_sel[j] = v
+            if v < m.q_limits[j, 0] or v > m.q_limits[j, 1]:
+                fast = False
+    for j in range(6):
+        d.ik_yx[j, 0] = P[2 * j]
+        d.ik_yx[j, 1] = P[2 * j + 1]
     d.ints[I_IK_AGE] = (IK_EXACT_EVERY - 1 if exact else d.ints[I_IK_AGE] - 1) if fast else 0
     return fast
 
@@ -421,21 +429,28 @@ def _joint_sincos(m, d):
     when ``d.ints[I_FK_AGE]`` is 0. Real-time safe.
     """
     exact = d.ints[I_FK_AGE] <= 0
-    for j in range(6):
-        th = d.q_act[j] + m.dh[j, 3]
-        delta = th - d.fk_th[j]
-        if exact or not abs(delta) <= FK_INCREMENT_MAX:
+    if not exact:  # one test for all joints, then a straight loop
+        for j in range(6):
+            if not abs(d.q_act[j] + m.dh[j, 3] - d.fk_th[j]) <= FK_INCREMENT_MAX:
+                exact = True
+    if exact:
+        for j in range(6):
+            th = d.q_act[j] + m.dh[j, 3]
             s, c = sincos(th)
-        else:
+            d.fk_th[j] = th
+            d.fk_sc[j, 0] = s
+            d.fk_sc[j, 1] = c
+    else:
+        for j in range(6):
+            th = d.q_act[j] + m.dh[j, 3]
+            delta = th - d.fk_th[j]
             d2 = delta * delta
             sd = delta * (1.0 - d2 * _R6 * (1.0 - d2 * _R20 * (1.0 - d2 * _R42)))
             cd = 1.0 - 0.5 * d2 * (1.0 - d2 * _R12 * (1.0 - d2 * _R30))
             s0, c0 = d.fk_sc[j, 0], d.fk_sc[j, 1]
-            s = s0 * cd + c0 * sd
-            c = c0 * cd - s0 * sd
-        d.fk_th[j] = th
-        d.fk_sc[j, 0] = s
-        d.fk_sc[j, 1] = c
+            d.fk_th[j] = th
+            d.fk_sc[j, 0] = s0 * cd + c0 * sd
+            d.fk_sc[j, 1] = c0 * cd - s0 * sd
     d.ints[I_FK_AGE] = FK_EXACT_EVERY - 1 if exact else d.ints[I_FK_AGE] - 1
     sc = d.fk_sc
     return (

@@ -59,6 +59,7 @@ from .model import (
     initial_bodies,
     make_data,
 )
+from .sensor import standard_normal_into
 from .truth import TruthResult, simulate_truth
 
 __all__ = ["run", "run_sweep", "RunResult", "preroll_ticks", "simulate_scenario_truth"]
@@ -295,12 +296,12 @@ class _NoiseAhead:
         self.size = min(self.FIRST, CHUNK_TICKS)
         first = min(self.size, n)
         self.left -= first
-        self.pending = ("now", self.rng.standard_normal((first, 6))) if first > 0 else None
+        self.pending = ("now", self._draw(first)) if first > 0 else None
 
     def _draw(self, size: int, start: int = 0) -> np.ndarray:
         if self.log is not None and self.pool is not None:
             self.log[start : start + size].reshape(-1)[:: self.PAGE_DOUBLES] = 0.0
-        return self.rng.standard_normal((size, 6))
+        return standard_normal_into(self.rng, np.empty((size, 6)))
 
     def _submit(self, size: int):
         size = min(size, self.left)

@@ -28,7 +28,7 @@ import numpy as np
 
 from ._jit import kernel
 
-__all__ = ["lag_coefficient", "foh_lag_coefficients", "sensor_measure"]
+__all__ = ["lag_coefficient", "foh_lag_coefficients", "sensor_measure", "standard_normal_into"]
 
 
 def lag_coefficient(time_constant_s: float, dt: float) -> float:
@@ -129,3 +129,24 @@ def sensor_measure(
                 # overflow for huge values)
                 out[j] = qj * np.floor(z / qj + 0.5)
     return old
+
+
+@kernel(_nrt=True)
+def _standard_normal_into(rng, out):
+    flat = out.reshape(-1)
+    for i in range(flat.shape[0]):
+        flat[i] = rng.standard_normal()
+
+
+def standard_normal_into(rng: np.random.Generator, out: np.ndarray) -> np.ndarray:
+    """Fill ``out`` (C-contiguous float64) with standard normal draws of ``rng``.
+
+    The very numbers, in the same order, that ``rng.standard_normal(out.shape)``
+    gives (numba compiles numpy's own ziggurat over the generator's bit
+    stream; tested), in less than half its time here: the sensor noise of a
+    batch worker, drawn between its runs, was a tenth of the worker's time.
+    """
+    if out.dtype != np.float64 or not out.flags.c_contiguous:
+        raise ValueError("out must be a C-contiguous float64 array")
+    _standard_normal_into(rng, out)
+    return out
