@@ -552,9 +552,11 @@ class FlopBlock:
 #: multiplies by a reciprocal instead). Since then the work shrank a little and
 #: the table was kept as the reference: the facility's six sin/cos pairs are
 #: mostly an incremental rotation (about 13 flops instead of a libm call), the
-#: quaternions are re-normalised by a Newton step (no sqrt), and sin, cos and
+#: quaternions are re-normalised by a Newton step (no sqrt), sin, cos and
 #: atan2 are inline polynomials (``spacehil.trig``, 25-30 flops, about the
-#: 20 charged for a libm call).
+#: 20 charged for a libm call), and on the IK's fast path the six atan2 are
+#: mostly one division and a five-term series each, with three square roots
+#: and two divisions fewer in its geometry.
 #: Building blocks: 3x3 mat-mat 45, mat-vec 15, cross 9, dot 5, quat->mat 30,
 #: quat product 28, quat normalise 12 + 1 sqrt.
 FLOP_TABLE: tuple[FlopBlock, ...] = (

@@ -40,7 +40,7 @@ from .config import MAX_DELAY_TICKS, MAX_INCREMENT_TICKS, Scenario, deg
 from .contact import two_faces
 from .dynamics import SERVICER, TARGET
 from .errors import ConfigError
-from .math3d import mat_to_quat, rpy_to_mat
+from .math3d import cross, mat_to_quat, rpy_to_mat
 from .robot.kinematics import (
     KR_QUANTEC_R2700_DH,
     KR_QUANTEC_R2700_HOME_RAD,
@@ -447,9 +447,12 @@ def initial_bodies(sc: Scenario) -> np.ndarray:
     bodies[SERVICER, 0:3] = r_s
     v_rel_N = R_tc_S @ np.asarray(sc.initial.relative_velocity_mps, dtype=np.float64)
     # v_tip_s - (v_t + w_t x (p - r_t)) = v_rel, with v_t = 0 and r_t = 0
-    v_tgt_point = np.cross(w_t, p_N_tip)
+    cross3 = getattr(cross, "py_func", cross)  # on 3-vectors ~20x np.cross's speed
+    v_tgt_point = np.array(cross3(tuple(w_t), tuple(p_N_tip)))
     w_s_N = R_N_sc @ w_s
-    bodies[SERVICER, 3:6] = v_rel_N + v_tgt_point - np.cross(w_s_N, p_N_tip - r_s)
+    bodies[SERVICER, 3:6] = v_rel_N + v_tgt_point - np.array(
+        cross3(tuple(w_s_N), tuple(p_N_tip - r_s))
+    )
     return bodies
 
 

@@ -276,7 +276,7 @@ class _NoiseAhead:
     per chunk in sequence. The first chunk is short and drawn at once, here,
     so the loop starts at once; the next ones grow by ``GROWTH`` up to
     :data:`CHUNK_TICKS`, so each is drawn in less time than the loop takes for
-    the one before. Given the whole run's ``log`` buffer, the thread also
+    the one before (without the thread, every chunk is whole). Given the whole run's ``log`` buffer, the thread also
     writes one zero per memory page of the next chunk's rows: the operating
     system maps and zeroes fresh pages on their first write, and this way it
     does so on the other core, not inside the loop (the loop then overwrites
@@ -293,7 +293,8 @@ class _NoiseAhead:
         self.left = n
         self.log = log
         self.pool = _noise_pool() if DRAW_NOISE_AHEAD else None
-        self.size = min(self.FIRST, CHUNK_TICKS)
+        # without the thread nothing is gained by short chunks: whole ones
+        self.size = min(self.FIRST, CHUNK_TICKS) if self.pool is not None else CHUNK_TICKS
         first = min(self.size, n)
         self.left -= first
         self.pending = ("now", self._draw(first)) if first > 0 else None
