@@ -333,14 +333,22 @@ def time_controller_ticks(
 
 
 # ------------------------------------------------------------------ 2. offline run
+#: Whole runs before the timed ones: the first loads the compiled code, and
+#: on this VM the next one or two still run slower than the steady state.
+OFFLINE_WARM_UP_RUNS = 3
+
+
 def bench_offline(
-    runs: int = 5, scenario: str | Path | None = None, strategy: str = "paper"
+    runs: int = 15, scenario: str | Path | None = None, strategy: str = "paper"
 ) -> dict:
-    """Ticks/s of whole runs (logging on, ``truth=False``): one warm-up, then ``runs``."""
+    """Ticks/s of whole runs (logging on, ``truth=False``): :data:`OFFLINE_WARM_UP_RUNS`
+    warm-ups, then ``runs`` (a 20 s run takes 15-25 ms here, so many runs make
+    the median steady on a noisy machine)."""
     from .runner import run
 
     path = scenario or default_scenario()
-    run(path, strategy, truth=False, log="memory")  # warm-up
+    for _ in range(OFFLINE_WARM_UP_RUNS):
+        run(path, strategy, truth=False, log="memory")
     rates, ticks = [], 0
     for _ in range(runs):
         s = run(path, strategy, truth=False, log="memory").summary
@@ -439,7 +447,7 @@ def mujoco_validate(steps: int = 2000) -> dict:
     }
 
 
-def bench_mujoco(nstep: int = 20_000, repeats: int = 5) -> dict:
+def bench_mujoco(nstep: int = 20_000, repeats: int = 15) -> dict:
     """Steps/s of ``mujoco.mj_step(model, data, nstep=nstep)``, median of ``repeats``."""
     mujoco = _mujoco()
     if mujoco is None:
@@ -1012,12 +1020,12 @@ def run_bench(
     timing = time_controller_ticks(rec, passes, cal)
     r.update(timing.stats())
 
-    runs = 2 if quick else 5
-    say(f"offline run: 1 + {runs} runs of 20 s")
+    runs = 2 if quick else 15
+    say(f"offline run: {OFFLINE_WARM_UP_RUNS} + {runs} runs of 20 s")
     r.update(bench_offline(runs, scenario))
 
     say("MuJoCo side by side")
-    r.update(bench_mujoco(r["offline_ticks"] or 20_000, 2 if quick else 5))
+    r.update(bench_mujoco(r["offline_ticks"] or 20_000, runs))
     sps = r.get("mujoco_steps_per_s")
     r["mujoco_ratio"] = r["offline_ticks_per_s"] / sps if sps else None
 

@@ -450,8 +450,8 @@ def initial_bodies(sc: Scenario) -> np.ndarray:
     cross3 = getattr(cross, "py_func", cross)  # on 3-vectors ~20x np.cross's speed
     v_tgt_point = np.array(cross3(tuple(w_t), tuple(p_N_tip)))
     w_s_N = R_N_sc @ w_s
-    bodies[SERVICER, 3:6] = v_rel_N + v_tgt_point - np.array(
-        cross3(tuple(w_s_N), tuple(p_N_tip - r_s))
+    bodies[SERVICER, 3:6] = (
+        v_rel_N + v_tgt_point - np.array(cross3(tuple(w_s_N), tuple(p_N_tip - r_s)))
     )
     return bodies
 

@@ -273,14 +273,15 @@ class _NoiseAhead:
     runs the previous one (both release the GIL).
 
     The draws are the same, in the same order, as one ``rng.standard_normal``
-    per chunk in sequence. The first chunk is short and drawn at once, here,
-    so the loop starts at once; the next ones grow by ``GROWTH`` up to
-    :data:`CHUNK_TICKS`, so each is drawn in less time than the loop takes for
-    the one before (without the thread, every chunk is whole). Given the whole run's ``log`` buffer, the thread also
-    writes one zero per memory page of the next chunk's rows: the operating
-    system maps and zeroes fresh pages on their first write, and this way it
-    does so on the other core, not inside the loop (the loop then overwrites
-    every value).
+    per chunk in sequence (:func:`~spacehil.sensor.standard_normal_into`).
+    The first chunk is short and drawn at once, here, so the loop starts at
+    once; the next ones grow by ``GROWTH`` up to :data:`CHUNK_TICKS`, so each
+    is drawn in less time than the loop takes for the one before (without the
+    thread, every chunk is whole). Given the whole run's ``log`` buffer, the
+    thread also writes one zero per memory page of the next chunk's rows: the
+    operating system maps and zeroes fresh pages on their first write, and
+    this way it does so on the other core, not inside the loop (the loop then
+    overwrites every value).
     """
 
     FIRST = 256
