@@ -802,16 +802,7 @@ def bench_startup(runs: int = 3, scenario: str | Path | None = None) -> dict:
     times = []
     with tempfile.TemporaryDirectory(prefix="spacehil-bench-") as tmp:
         for k in range(runs + 1):
-            t0 = time.perf_counter()
-            p = subprocess.run(
-                [*cmd, "run", path, "--out", str(Path(tmp) / f"run{k}")],
-                capture_output=True,
-                text=True,
-                cwd=tmp,
-            )
-            dt = time.perf_counter() - t0
-            if p.returncode != 0:
-                raise RuntimeError(f"`spacehil run` failed ({p.returncode}): {p.stderr[-2000:]}")
+            dt, _ = _timed_spacehil_run(cmd, path, Path(tmp) / f"run{k}", tmp)
             if k > 0:
                 times.append(dt)
     return {
@@ -835,18 +826,21 @@ def bench_cold_start(scenario: str | Path | None = None) -> dict:
     cmd = _spacehil_command()
     with tempfile.TemporaryDirectory(prefix="spacehil-cold-") as tmp:
         env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tmp) / "numba-cache")}
-        t0 = time.perf_counter()
-        p = subprocess.run(
-            [*cmd, "run", path, "--out", str(Path(tmp) / "run")],
-            capture_output=True,
-            text=True,
-            cwd=tmp,
-            env=env,
-        )
-        dt = time.perf_counter() - t0
+        dt, p = _timed_spacehil_run(cmd, path, Path(tmp) / "run", tmp, env)
+    return {"startup_cold_s": dt, "startup_cold_progress_message": "compiling" in p.stderr}
+
+
+def _timed_spacehil_run(cmd, path, out, cwd, env=None):
+    """Wall time and result of ``spacehil run path --out out`` as a subprocess;
+    raises ``RuntimeError`` with its stderr if it fails."""
+    t0 = time.perf_counter()
+    p = subprocess.run(
+        [*cmd, "run", path, "--out", str(out)], capture_output=True, text=True, cwd=cwd, env=env
+    )
+    dt = time.perf_counter() - t0
     if p.returncode != 0:
         raise RuntimeError(f"`spacehil run` failed ({p.returncode}): {p.stderr[-2000:]}")
-    return {"startup_cold_s": dt, "startup_cold_progress_message": "compiling" in p.stderr}
+    return dt, p
 
 
 _MEMORY_CHILD = """

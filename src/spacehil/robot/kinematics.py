@@ -502,8 +502,9 @@ def ik_branch_pairs(dh, R_base_ee, p_base_ee, q_ref, branch):
     Wrist centre ``p - d6 z6``; shoulder angle from its azimuth; elbow by the
     law of cosines with the elbow offset ``a3``; wrist from ``R_3_6`` with
     flip/no-flip; at the wrist singularity ``theta4 = q_ref[3]``, at the
-    shoulder singularity ``theta1 = q_ref[0]``. No trigonometric calls: the
-    cosines and sines the chain needs follow from the geometry
+    shoulder singularity ``theta1 = q_ref[0]``. No trigonometric calls (but
+    the sine and cosine of ``q_ref`` at a singularity): the cosines and sines
+    the chain needs follow from the geometry
     (``cos t1 = x_w / rho``, ``cos g`` from the law of cosines, angle sums by
     the addition theorems).
 
