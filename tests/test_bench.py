@@ -159,6 +159,13 @@ def test_memory_run_reports_peak_rss():
     assert m["memory_1h_parquet_MB"] > 0.0
 
 
+def test_memory_target_is_500_MB_of_a_MiB_figure():
+    # 476 MiB = 499.1 MB passes, 477 MiB = 500.2 MB does not; no run, no verdict
+    assert bench._targets({"memory_1h_MB": 476.0})["memory_1h_MB"]["pass"] is True
+    assert bench._targets({"memory_1h_MB": 477.0})["memory_1h_MB"]["pass"] is False
+    assert bench._targets({})["memory_1h_MB"]["pass"] is None
+
+
 # ---------------------------------------------------------------- the command
 def test_bench_command_prints_json_with_every_key():
     result = CliRunner().invoke(app, ["bench", "--json", "--quick"])

@@ -975,6 +975,8 @@ TARGETS: tuple[tuple[str, str, float, str], ...] = (
     ("batch_scenario_ticks_per_s", ">=", 2e6, "≥ 2e6 /s"),
     ("startup_warm_s", "<=", 3.0, "≤ 3 s"),
     ("startup_cold_s", "<=", 30.0, "≤ 30 s"),
+    # the target is 500 MB (10^6 bytes); the figure is in MiB
+    ("memory_1h_MB", "<=", 500e6 / 2**20, "< 500 MB"),
 )
 
 
@@ -1238,7 +1240,7 @@ def print_bench(r: dict, console) -> None:
             "memory, 1 h run [MiB]",
             f"{r['memory_1h_MB']:.0f}",
             "",
-            "",
+            target("memory_1h_MB"),
             f"peak RSS (1 s run: {r['memory_baseline_MB']:.0f}), "
             f"{r['memory_1h_wall_s']:.0f} s wall, {r['memory_1h_ticks']:,} ticks to Parquet",
         )
