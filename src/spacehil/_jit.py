@@ -21,8 +21,7 @@
   convention passes each nested array as seven words on the stack and
   checks a status after every call; inlined, the tick ran about 25 %
   faster). Typing is unchanged (this is LLVM's ``alwaysinline``, not
-  numba's IR-level ``inline="always"``), so compile time barely moves.
-
+  numba's IR-level ``inline="always"``), so compile time barely moves;
 * ``fastmath={"contract"}``: the one fast-math flag that is on. It lets
   LLVM fuse ``a * b + c`` into a fused multiply-add (one rounding instead
   of two, half the latency of a dependent chain: the polynomials, the

@@ -417,6 +417,8 @@ def _robot_follow(m, d):
 #: one ulp a tick, 1e-14 m at the tool at most (tested).
 FK_EXACT_EVERY = 64
 FK_INCREMENT_MAX = 0.01
+#: the sin and cos series factors (Horner form)
+_R6, _R20, _R42, _R12, _R30 = 1.0 / 6.0, 1.0 / 20.0, 1.0 / 42.0, 1.0 / 12.0, 1.0 / 30.0
 
 
 @kernel
@@ -457,9 +459,6 @@ def _joint_sincos(m, d):
         (sc[0, 1], sc[1, 1], sc[2, 1], sc[3, 1], sc[4, 1], sc[5, 1]),
         (sc[0, 0], sc[1, 0], sc[2, 0], sc[3, 0], sc[4, 0], sc[5, 0]),
     )
-
-
-_R6, _R20, _R42, _R12, _R30 = 1.0 / 6.0, 1.0 / 20.0, 1.0 / 42.0, 1.0 / 12.0, 1.0 / 30.0
 
 
 @kernel

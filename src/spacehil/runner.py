@@ -259,9 +259,6 @@ def run(
     return result
 
 
-_C = {name: i for i, name in enumerate(COLUMNS)}
-
-
 #: Draw the sensor noise in a thread beside the loop (single runs: the second
 #: core is free). Batch workers set it False: there every core runs a loop.
 DRAW_NOISE_AHEAD = True
