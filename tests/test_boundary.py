@@ -21,7 +21,7 @@ import pytest
 import spacehil
 from spacehil.controller import build_controller, controller_tick
 from spacehil.facility.sim import read, write
-from spacehil.loop import N_COLUMNS, TRACK_ROWS, build_sim, preroll, run_ticks
+from spacehil.loop import N_COLUMNS, build_sim, preroll, run_ticks
 from spacehil.runner import preroll_ticks
 
 PKG = Path(spacehil.__file__).parent
@@ -101,7 +101,7 @@ def test_one_controller_path_tick_equals_read_controller_tick_write(strategy):
     a, b = build_sim(sc), build_sim(sc)
     assert preroll(a, preroll_ticks(sc)) == 0 and preroll(b, preroll_ticks(sc)) == 0
     log_a = np.full((n, N_COLUMNS), np.nan)
-    assert run_ticks(a, noise, log_a, np.empty((len(TRACK_ROWS), n))) == n
+    assert run_ticks(a, noise, log_a) == n
     compiled = hasattr(controller_tick, "signatures")  # False with NUMBA_DISABLE_JIT=1
     log_b = np.full((n, N_COLUMNS), np.nan)
     FM, FD, CM, CD, MEAS, CMD = b.args()

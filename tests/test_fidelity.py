@@ -24,8 +24,7 @@ from spacehil.metrics import (
     fidelity_table,
     rebound_direction_error_deg,
 )
-from spacehil.session import TRACK_ROWS
-from spacehil.tracking import PortTracker
+from spacehil.tracking import TRACK_ROWS, PortTracker
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 VW = SCENARIOS / "virtual_wall.toml"

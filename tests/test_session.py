@@ -18,7 +18,7 @@ from spacehil import runner
 from spacehil.errors import ConfigError, RunFault
 from spacehil.logsink import MemorySink, NullSink, ParquetSink, make_sink
 from spacehil.loop import COLUMNS, N_COLUMNS
-from spacehil.session import TRACK_ROWS, NoiseSource, Session
+from spacehil.session import NoiseSource, Session
 from spacehil.tracking import RunTracker
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -139,17 +139,14 @@ def test_run_chunk_by_hand_like_a_real_time_runner(scenario, reference):
     session = Session(scenario, noise_thread=False, chunk_ticks=100)
     session.preroll()
     src = session.noise_source()
-    track = session.track_buffer()
-    assert track.shape == (len(TRACK_ROWS), 100)
     log = np.empty((scenario.n_ticks, N_COLUMNS))
     tracker = RunTracker(scenario)
     try:
         while session.ticks_done < session.n_ticks:
             noise = src.next()
             start = session.ticks_done
-            r = session.run_chunk(noise, log[start : start + len(noise)], track)
+            r = session.run_chunk(noise, log[start : start + len(noise)], tracker)
             assert r == len(noise) and session.status == 0
-            tracker.update(track[:, :r])
     finally:
         src.close()
     np.testing.assert_array_equal(log, reference.log)

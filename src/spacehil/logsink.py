@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__
+from ._buffers import take_buffer
 from .config import Scenario
 from .errors import ConfigError
 from .logcols import column_names, n_columns
@@ -111,9 +112,11 @@ class MemorySink(LogSink):
 
     def __init__(self, n_ticks: int):
         # every tick writes its whole row (also the faulting one, NaN where it
-        # did not get), so the buffer needs no initial fill
-        self.buf = np.empty((n_ticks, n_columns()))
-        self.prefault = self.buf
+        # did not get), so the buffer needs no initial fill; a released one of
+        # an earlier run is reused (spacehil._buffers), else the noise thread
+        # touches the fresh one's pages ahead of the loop
+        self.buf, reused = take_buffer((n_ticks, n_columns()))
+        self.prefault = None if reused else self.buf
 
     def rows(self, start: int, count: int) -> np.ndarray:
         """Return the run buffer's rows ``start : start + count``.
@@ -210,7 +213,7 @@ class ParquetSink(LogSink):
                 b"spacehil.version": __version__.encode(),
             },
         )
-        self.buf = np.empty((min(chunk_ticks, n_ticks), n_columns()))
+        self.buf = take_buffer((min(chunk_ticks, n_ticks), n_columns()))[0]
         self.writer = None
         self.closed = False
 

@@ -23,12 +23,11 @@ error carrying everything computed so far. The kernels are real-time safe;
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import compensation, status
+from . import compensation, status, trackscan
 from ._jit import kernel
 from ._rebind import rebind
 from .boundary import Command, Measurement
@@ -39,6 +38,7 @@ from .facility.sim import build_facility, facility_read, facility_write, push_co
 from .logcols import N_BUILTIN_COLUMNS, column_names, n_columns
 from .logcols import col as col
 from .math3d import quat_exp, quat_mul, quat_normalize
+from .trackscan import track_tick
 
 __all__ = [
     "Sim",
@@ -46,7 +46,6 @@ __all__ = [
     "tick",
     "run_ticks",
     "preroll",
-    "TRACK_ROWS",
     "COLUMNS",
     "N_COLUMNS",
     "col",
@@ -158,32 +157,8 @@ def tick(fm, fd, CM, CD, MEAS, CMD, noise, log, i, full=True):
     return status.OK
 
 
-#: Rows of the ``track`` array :func:`run_ticks` fills beside the log: what the
-#: collision tracker reads, contiguous (plain columns, then 3-vector norms).
-TRACK_PLAIN = (
-    "t_s", "in_contact", "k_hat_N_per_m", "c_hat_Ns_per_m", "id_updated", "kinetic_energy_J",
-    "E_port_J", "penetration_m", "des_vx_mps", "des_vy_mps", "des_vz_mps", "des_wx_radps",
-    "des_wy_radps", "des_wz_radps",
-)  # fmt: skip
-TRACK_NORMS = ("mea_Fx_N", "des_vx_mps", "true_Fx_N")
-TRACK_ROWS = TRACK_PLAIN + ("F_mea_norm_N", "v_des_norm_mps", "F_true_norm_N")
-_TRACK_COLS = np.array([col(c) for c in TRACK_PLAIN + TRACK_NORMS], dtype=np.int64)
-_N_PLAIN = len(TRACK_PLAIN)
-
-
 @kernel
-def _track_row(log, r, cols, track, i):
-    """Copy log row ``r``'s tracked columns into ``track[:, i]`` (the row is still in cache)."""
-    for k in range(_N_PLAIN):
-        track[k, i] = log[r, cols[k]]
-    for k in range(_N_PLAIN, cols.shape[0]):
-        c = cols[k]
-        x, y, z = log[r, c], log[r, c + 1], log[r, c + 2]
-        track[k, i] = math.sqrt(x * x + y * y + z * z)
-
-
-@kernel
-def _run_ticks(FM, FD, CM, CD, MEAS, CMD, noise, log, cols, track):
+def _run_ticks(FM, FD, CM, CD, MEAS, CMD, noise, log, trk, ev):
     """Compiled loop of :func:`run_ticks` over the 1-element record arrays."""
     fm = FM[0]
     fd = FD[0]
@@ -194,7 +169,7 @@ def _run_ticks(FM, FD, CM, CD, MEAS, CMD, noise, log, cols, track):
         r = i if keep else 0
         w = (noise[i, 0], noise[i, 1], noise[i, 2], noise[i, 3], noise[i, 4], noise[i, 5])
         st = tick(fm, fd, CM, CD, MEAS, CMD, w, log, r, keep)
-        _track_row(log, r, cols, track, i)
+        track_tick(log, r, trk, ev)  # the faulting tick's row too
         if st != status.OK:
             cd.status = st
             return i
@@ -230,7 +205,13 @@ def kernels() -> tuple:
     return _KERNELS[v]
 
 
-def run_ticks(sim: Sim, noise: np.ndarray, log: np.ndarray, track: np.ndarray | None = None) -> int:
+def run_ticks(
+    sim: Sim,
+    noise: np.ndarray,
+    log: np.ndarray,
+    track: np.ndarray | None = None,
+    events: np.ndarray | None = None,
+) -> int:
     """Run ``len(noise)`` ticks of a :class:`Sim`.
 
     Parameters
@@ -241,28 +222,37 @@ def run_ticks(sim: Sim, noise: np.ndarray, log: np.ndarray, track: np.ndarray | 
     log : (n, n_columns) or (1, n_columns) array
         Row ``i`` is tick ``i``'s (every column written; NaN where a faulting
         tick did not get); a log of one row is a scratch row every tick
-        overwrites (when only ``track`` is wanted: sweeps).
-    track : (len(TRACK_ROWS), >= n) array, optional
-        Receives the collision tracker's inputs of each tick as contiguous
-        rows (cheaper than reading strided log columns later).
+        overwrites (when only the tracker is wanted: sweeps).
+    track : (trackscan.N_STATE,) array, optional
+        The collision tracker's state (:func:`spacehil.trackscan.new_state`),
+        carried from chunk to chunk (:class:`spacehil.tracking.RunTracker`);
+        default a fresh one, for a caller that wants the log only.
+    events : (>= trackscan.event_capacity(n), EVENT_WIDTH) array, optional
+        Receives the tracker's events from row ``track[S_N_EV]`` on.
 
     Returns
     -------
     int
         The number of ticks completed; the fault (if any) is ``sim.status``.
     """
-    if log.shape[0] < len(noise) and log.shape[0] != 1:
-        raise ValueError(
-            f"log has {log.shape[0]} rows for {len(noise)} ticks (needs that many, or 1)"
-        )
+    n = len(noise)
+    if log.shape[0] < n and log.shape[0] != 1:
+        raise ValueError(f"log has {log.shape[0]} rows for {n} ticks (needs that many, or 1)")
     if log.shape[1] != n_columns():
         raise ValueError(f"log must have {n_columns()} columns, got {log.shape[1]}")
     if track is None:
-        track = np.empty((len(TRACK_ROWS), len(noise)))
-    elif track.shape[0] != len(TRACK_ROWS) or track.shape[1] < len(noise):
-        raise ValueError(f"track must be ({len(TRACK_ROWS)}, >= {len(noise)}), got {track.shape}")
+        track = trackscan.new_state(float(sim.cm.force_off))
+    elif track.shape != (trackscan.N_STATE,):
+        raise ValueError(f"track must be ({trackscan.N_STATE},), got {track.shape}")
+    need = int(track[trackscan.S_N_EV]) + trackscan.event_capacity(n)
+    if events is None:
+        events = np.empty((need, trackscan.EVENT_WIDTH))
+    elif events.shape[0] < need or events.shape[1] != trackscan.EVENT_WIDTH:
+        raise ValueError(
+            f"events must be (>= {need}, {trackscan.EVENT_WIDTH}) for {n} ticks, got {events.shape}"
+        )
     loop = kernels()[0]
-    return int(loop(*sim.args(), noise, log, _TRACK_COLS, track))
+    return int(loop(*sim.args(), noise, log, track, events))
 
 
 @kernel

@@ -248,7 +248,7 @@ def summarize(
     sc : Scenario
         The run's scenario.
     tracker : RunTracker
-        Fed with all the run's track rows.
+        That tracked all the run's ticks (:meth:`spacehil.session.Session.run`).
     tr : TruthResult or None
         The ground truth, if simulated.
     counters : dict

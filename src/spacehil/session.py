@@ -35,7 +35,7 @@ from .controller.records import initial_bodies
 from .errors import ConfigError, RunFault
 from .facility.sensor import standard_normal_into
 from .logcols import n_columns
-from .loop import TRACK_ROWS, build_sim, preroll, run_ticks, truth_model
+from .loop import build_sim, preroll, run_ticks, truth_model
 from .truth import TruthResult, simulate_truth
 
 __all__ = [
@@ -46,7 +46,6 @@ __all__ = [
     "status_message",
     "is_safety_stop",
     "CHUNK_TICKS",
-    "TRACK_ROWS",
 ]
 
 #: Ticks per compiled call (the longest chunk; a streamed log holds this many rows).
@@ -280,8 +279,13 @@ class RowSink(Protocol):
 class TrackConsumer(Protocol):
     """What :meth:`Session.run` needs of a tracker (see :mod:`spacehil.tracking`)."""
 
-    def update(self, track: np.ndarray) -> None:
-        """Take one chunk of track rows."""
+    state: np.ndarray
+
+    def events_for(self, ticks: int) -> np.ndarray:
+        """Return the event buffer for a chunk of ``ticks`` ticks."""
+
+    def consume(self) -> None:
+        """Take the events of the chunk just run."""
 
 
 class Session:
@@ -355,12 +359,7 @@ class Session:
 
         It runs on fresh data, so this session's state is untouched.
         """
-        run_ticks(
-            build_sim(self.scenario),
-            np.zeros((0, 6)),
-            np.empty((0, n_columns())),
-            np.empty((len(TRACK_ROWS), 0)),
-        )
+        run_ticks(build_sim(self.scenario), np.zeros((0, 6)), np.empty((0, n_columns())))
 
     def preroll(self, ticks: int | None = None) -> None:
         """Run the pre-roll: the rail and the arm settle to the initial motion.
@@ -405,17 +404,7 @@ class Session:
             chunk_ticks=self.chunk_ticks,
         )
 
-    def track_buffer(self) -> np.ndarray:
-        """Make the buffer a chunk's tracker inputs are written to.
-
-        Returns
-        -------
-        ndarray
-            ``(len(TRACK_ROWS), min(chunk_ticks, n_ticks))``.
-        """
-        return np.empty((len(TRACK_ROWS), min(self.chunk_ticks, self.n_ticks)))
-
-    def run_chunk(self, noise: np.ndarray, rows: np.ndarray, track: np.ndarray) -> int:
+    def run_chunk(self, noise: np.ndarray, rows: np.ndarray, tracker=None) -> int:
         """Run ``len(noise)`` ticks (fewer if one faults).
 
         Parameters
@@ -424,8 +413,9 @@ class Session:
             ``(c, 6)`` standard normal draws, one row per tick.
         rows : ndarray
             The log rows of the chunk: ``(c, N_COLUMNS)``, or one scratch row.
-        track : ndarray
-            ``(len(TRACK_ROWS), >= c)``: receives the tracker's inputs.
+        tracker : RunTracker, optional
+            Tracks the chunk's ticks (in the compiled loop) and takes its
+            events afterwards (:class:`spacehil.tracking.RunTracker`).
 
         Returns
         -------
@@ -435,7 +425,11 @@ class Session:
             :attr:`ticks_done` counts the completed ticks.
         """
         c = len(noise)
-        k = int(run_ticks(self.sim, noise, rows, track))
+        if tracker is None:
+            k = int(run_ticks(self.sim, noise, rows))
+        else:
+            k = int(run_ticks(self.sim, noise, rows, tracker.state, tracker.events_for(c)))
+            tracker.consume()
         self.fault = self.status if k < c else 0
         self.ticks_done += k
         return k + (1 if self.fault else 0)
@@ -449,18 +443,15 @@ class Session:
             Gives each chunk's rows buffer and takes the filled rows
             (:mod:`spacehil.logsink`); it is not closed here.
         tracker : optional
-            Takes each chunk's track rows (:class:`spacehil.tracking.RunTracker`).
+            Tracks the ticks (:class:`spacehil.tracking.RunTracker`).
         """
         noise_src = self.noise_source(sink.prefault)
-        track = self.track_buffer()
         n = self.n_ticks
         try:
             while self.ticks_done < n:
                 noise = noise_src.next()  # and the next chunk's is drawn meanwhile
                 rows = sink.rows(self.ticks_done, len(noise))
-                r = self.run_chunk(noise, rows, track)
-                if tracker is not None:
-                    tracker.update(track[:, :r])
+                r = self.run_chunk(noise, rows, tracker)
                 sink.write(rows[:r])
                 if self.fault:
                     break

@@ -1,16 +1,22 @@
-"""A run's collisions and energy ends, fed with the loop's track rows chunk by chunk.
+"""A run's collisions and energy ends, from the loop's tracker events chunk by chunk.
 
-Each compiled chunk of ticks (:meth:`spacehil.session.Session.run_chunk`)
-writes the collision tracker's inputs as contiguous rows
-(:data:`~spacehil.session.TRACK_ROWS`, one column per tick). A
-:class:`RunTracker` takes those chunks and keeps what the summary needs: the
-collisions (:class:`~spacehil.metrics.CollisionTracker`), the identifier's
-update counts, the first and last energies, and what the fidelity figures
-need beside the collisions (:class:`PortTracker`: the port's velocity and
-angular velocity and the kinetic energy at each collision's end, the
-intervals of real contact). It never needs the whole time series, so memory
-stays flat however long the run (a few numbers per collision). Offline
-analysis, not real-time code.
+The compiled loop tracks every tick itself (:mod:`spacehil.trackscan`): a
+few running numbers in a state vector and an event at each change of the
+contact gate and of the real contact. A :class:`RunTracker` owns that state
+and the event buffer, and after each chunk (:meth:`RunTracker.consume`)
+turns the events into what the summary needs: the collisions (the records of
+:class:`~spacehil.metrics.CollisionTracker`), the identifier's update
+counts, the first and last energies, and what the fidelity figures need
+beside the collisions (the port's velocity and angular velocity and the
+kinetic energy at each collision's end, the intervals of real contact:
+:class:`PortTracker`). It never needs the whole time series, so memory stays
+flat however long the run (a few numbers per collision).
+
+The same quantities from whole arrays (a saved log, a test's synthetic
+signals): :func:`track_rows` makes the :data:`TRACK_ROWS` of a log, which
+:class:`~spacehil.metrics.CollisionTracker`, :class:`EnergyEnds` and
+:class:`PortTracker` take chunk by chunk; they are the reference the
+compiled scan is tested against. Offline analysis, not real-time code.
 """
 
 from __future__ import annotations
@@ -19,13 +25,54 @@ import math
 
 import numpy as np
 
+from . import trackscan as ts
 from .config import Scenario
-from .metrics import CollisionTracker
-from .session import TRACK_ROWS
+from .logcols import col
+from .metrics import _add_coefficients
 
-__all__ = ["RunTracker", "EnergyEnds", "PortTracker", "initial_speed"]
+__all__ = [
+    "RunTracker",
+    "EnergyEnds",
+    "PortTracker",
+    "initial_speed",
+    "TRACK_ROWS",
+    "track_rows",
+]
 
+#: The rows of a track array (:func:`track_rows`): the log columns the
+#: trackers read, then three norms.
+TRACK_ROWS = (
+    "t_s", "in_contact", "k_hat_N_per_m", "c_hat_Ns_per_m", "id_updated", "kinetic_energy_J",
+    "E_port_J", "penetration_m", "des_vx_mps", "des_vy_mps", "des_vz_mps", "des_wx_radps",
+    "des_wy_radps", "des_wz_radps", "F_mea_norm_N", "v_des_norm_mps", "F_true_norm_N",
+)  # fmt: skip
 _T = {name: i for i, name in enumerate(TRACK_ROWS)}
+_NORMS = {"F_mea_norm_N": "mea_Fx_N", "v_des_norm_mps": "des_vx_mps", "F_true_norm_N": "true_Fx_N"}
+
+
+def track_rows(log: np.ndarray) -> np.ndarray:
+    """The track rows of a logged run, for the array-based trackers.
+
+    Parameters
+    ----------
+    log : (n, n_columns) array
+        A run's log (``result.log``).
+
+    Returns
+    -------
+    (len(TRACK_ROWS), n) array
+        One row per :data:`TRACK_ROWS` entry; the norms are
+        ``sqrt(x*x + y*y + z*z)`` of the three columns.
+    """
+    x = np.empty((len(TRACK_ROWS), log.shape[0]))
+    for k, name in enumerate(TRACK_ROWS):
+        if name in _NORMS:
+            c = col(_NORMS[name])
+            a, b, d = log[:, c], log[:, c + 1], log[:, c + 2]
+            x[k] = np.sqrt(a * a + b * b + d * d)
+        else:
+            x[k] = log[:, col(name)]
+    return x
 
 
 def initial_speed(sc: Scenario) -> float:
@@ -134,11 +181,12 @@ class PortTracker:
         prev[0] = self._in
         prev[1:] = gate[:-1]
         for i in np.flatnonzero(prev & ~gate):
-            self.ends[self._n + int(i)] = {
-                "velocity_out_mps": [float(x[r, i]) for r in _V],
-                "angular_velocity_out_radps": [float(x[r, i]) for r in _W],
-                "kinetic_energy_out_J": float(x[_T["kinetic_energy_J"], i]),
-            }
+            self.gate_end(
+                self._n + int(i),
+                [float(x[r, i]) for r in _V],
+                [float(x[r, i]) for r in _W],
+                float(x[_T["kinetic_energy_J"], i]),
+            )
         self._in = bool(gate[-1])
         pen = x[_T["penetration_m"]]
         touching = pen > 0.0  # NaN (a faulting tick, a real rig): not touching
@@ -153,14 +201,48 @@ class PortTracker:
                 t0, p0 = self._last
             else:  # in contact at the first tick of the run
                 t0, p0 = float(t[0]), math.nan
-            tc = _crossing(t0, p0, float(t[i]), float(pen[i]))
-            if touching[i]:
-                self._touch = tc
-            elif self._touch is not None:
-                self.intervals.append((self._touch, tc))
-                self._touch = None
+            self.crossing(bool(touching[i]), t0, p0, float(t[i]), float(pen[i]))
         self._last = (float(t[-1]), float(pen[-1]))
         self._n += n
+
+    def gate_end(self, i: int, v: list[float], w: list[float], ke: float) -> None:
+        """Take one end of a gate interval.
+
+        Parameters
+        ----------
+        i : int
+            Its global tick.
+        v, w : list of float
+            The port velocity [m/s] and relative angular velocity [rad/s]
+            there (sensor axes).
+        ke : float
+            The kinetic energy there [J].
+        """
+        self.ends[i] = {
+            "velocity_out_mps": v,
+            "angular_velocity_out_radps": w,
+            "kinetic_energy_out_J": ke,
+        }
+
+    def crossing(self, touching: bool, t0: float, p0: float, t1: float, p1: float) -> None:
+        """Take one change of the real contact between two ticks.
+
+        Parameters
+        ----------
+        touching : bool
+            True where the contact starts at the second tick, False where it ends.
+        t0, p0 : float
+            Time [s] and penetration [m] at the tick before (``p0`` NaN at
+            the run's first tick).
+        t1, p1 : float
+            The same at the tick of the change.
+        """
+        tc = _crossing(t0, p0, t1, p1)
+        if touching:
+            self._touch = tc
+        elif self._touch is not None:
+            self.intervals.append((self._touch, tc))
+            self._touch = None
 
     def records(self, collisions: list[dict]) -> list[dict]:
         """The port state and the real contact of each collision record.
@@ -220,7 +302,7 @@ def _crossing(t0: float, p0: float, t1: float, p1: float) -> float:
 
 
 class RunTracker:
-    """The collisions and energy ends of a run, from its track-row chunks.
+    """The collisions and energy ends of a run, from the compiled loop's tracker events.
 
     Parameters
     ----------
@@ -229,38 +311,75 @@ class RunTracker:
 
     Attributes
     ----------
-    collision_tracker : CollisionTracker
+    state : ndarray
+        The compiled tracker's state (:func:`spacehil.trackscan.new_state`),
+        passed to :func:`spacehil.loop.run_ticks` with :meth:`events_for`.
     energy : EnergyEnds
     port : PortTracker
     """
 
     def __init__(self, scenario: Scenario):
-        self.collision_tracker = CollisionTracker(
-            scenario.detection.force_off_N, initial_speed(scenario)
-        )
+        self.state = ts.new_state(scenario.detection.force_off_N)
+        self.v0_mps = initial_speed(scenario)
+        self._events = np.empty((0, ts.EVENT_WIDTH))
+        self._records: list[dict] = []
+        self._open: dict | None = None
         self.energy = EnergyEnds()
         self.port = PortTracker()
 
-    def update(self, x: np.ndarray) -> None:
-        """Take one chunk of :data:`~spacehil.session.TRACK_ROWS` rows.
+    def events_for(self, ticks: int) -> np.ndarray:
+        """The event buffer for a chunk of ``ticks`` ticks (grown when needed).
 
         Parameters
         ----------
-        x : ndarray
-            ``(len(TRACK_ROWS), r)``: the chunk's ticks, in order.
+        ticks : int
+
+        Returns
+        -------
+        ndarray
+            ``(>= event_capacity(ticks), EVENT_WIDTH)``.
         """
-        self.collision_tracker.update(
-            x[_T["t_s"]],
-            x[_T["in_contact"]],
-            x[_T["F_mea_norm_N"]],
-            x[_T["v_des_norm_mps"]],
-            x[_T["F_true_norm_N"]],
-            x[_T["k_hat_N_per_m"]],
-            x[_T["c_hat_Ns_per_m"]],
-            x[_T["id_updated"]],
-        )
-        self.energy.update(x)
-        self.port.update(x)
+        need = ts.event_capacity(ticks)
+        if self._events.shape[0] < need:
+            self._events = np.empty((need, ts.EVENT_WIDTH))
+        return self._events
+
+    def consume(self) -> None:
+        """Take the events of the chunk just run and empty the buffer."""
+        st = self.state
+        n_ev = int(st[ts.S_N_EV])
+        for e in self._events[:n_ev].tolist():
+            kind, i = e[0], int(e[1])
+            if kind == ts.START:
+                self._open = {
+                    "i_start": i,
+                    "t_start_s": e[2],
+                    "speed_in_mps": e[3],
+                    "peak_force_N": -math.inf,
+                    "peak_true_force_N": -math.inf,
+                }
+            elif kind == ts.END:
+                if self._open is not None:
+                    rec = self._open
+                    rec["peak_force_N"] = max(rec["peak_force_N"], e[6])
+                    rec["peak_true_force_N"] = max(rec["peak_true_force_N"], e[7])
+                    rec["i_end"] = i
+                    rec["t_end_s"] = e[2]
+                    rec["speed_out_mps"] = e[3]
+                    rec["k_hat_N_per_m"] = e[4]
+                    rec["c_hat_Ns_per_m"] = e[5]
+                    self._records.append(rec)
+                    self._open = None
+                self.port.gate_end(i, e[8:11], e[11:14], e[14])
+            else:
+                self.port.crossing(kind == ts.TOUCH, e[2], e[3], e[4], e[5])
+        st[ts.S_N_EV] = 0.0
+        en = self.energy
+        en.n_rows = int(st[ts.S_N])
+        if en.n_rows:
+            en.ke0 = float(st[ts.S_KE0])
+            en.ke1 = float(st[ts.S_KE1])
+            en.e1 = float(st[ts.S_E1])
 
     def collisions(self) -> list[dict]:
         """Return the finished collisions, with CoV and CoF.
@@ -268,9 +387,9 @@ class RunTracker:
         Returns
         -------
         list of dict
-            :meth:`spacehil.metrics.CollisionTracker.records`.
+            The records of :meth:`spacehil.metrics.CollisionTracker.records`.
         """
-        return self.collision_tracker.records()
+        return _add_coefficients([dict(r) for r in self._records], self.v0_mps)
 
     def port_records(self) -> list[dict]:
         """Return the port state and real contact of each finished collision.
@@ -285,9 +404,9 @@ class RunTracker:
     @property
     def n_updates(self) -> int:
         """Identifier updates seen."""
-        return self.collision_tracker.n_updates
+        return int(self.state[ts.S_N_UPD])
 
     @property
     def n_negative(self) -> int:
         """Identifier updates seen with a negative raw damping estimate."""
-        return self.collision_tracker.n_negative
+        return int(self.state[ts.S_N_NEG])

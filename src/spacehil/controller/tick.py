@@ -219,7 +219,7 @@ def controller_step(m, d, meas, cmd, stop, log, i, full=True):
     if full:
         _write_pose_twist(log, i, C_DES, R_des, p_des, v_des, w_des)
         _write_pose_twist(log, i, C_ACT, R_act, p_act, v_act, w_act)
-    else:  # a scratch row: of the poses only what the tracker reads (loop.TRACK_ROWS)
+    else:  # a scratch row: of the poses only what the tracker reads (spacehil.trackscan)
         for j in range(3):
             log[i, C_DES + 7 + j] = v_des[j]
             log[i, C_DES + 10 + j] = w_des[j]
