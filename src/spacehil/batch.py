@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
@@ -38,14 +38,15 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _run_one(args: tuple[dict, bool], noise_thread: bool = False) -> dict:
-    """Run one scenario (given as a dict) and return its summary (in a worker).
+def _run_one(args: tuple[dict | Scenario, bool], noise_thread: bool = False) -> dict:
+    """Run one scenario and return its summary (in a worker).
 
     Parameters
     ----------
-    args : (dict, bool)
-        The scenario (``model_dump(mode="json")``) and whether to simulate its
-        ground truth.
+    args : (dict or Scenario, bool)
+        The scenario (a validated :class:`~spacehil.config.Scenario`, or its
+        ``model_dump(mode="json")``, which is validated here) and whether to
+        simulate its ground truth.
     noise_thread : bool
         Draw the noise in a thread beside the loop: False (the default) in the
         pool's workers, where every core runs a loop; True only where the
@@ -59,20 +60,34 @@ def _run_one(args: tuple[dict, bool], noise_thread: bool = False) -> dict:
     from .runner import run
 
     data, truth = args
-    sc = scenario_from_dict(data)
+    sc = data if isinstance(data, Scenario) else scenario_from_dict(data)
     try:
         return run(sc, truth=truth, log="none", noise_thread=noise_thread).summary
     except RunFault as exc:
         if exc.partial is not None:
             return {**exc.partial.summary, "fault": str(exc)}
-        return {"scenario": data, "status": "fault", "fault": str(exc), "ticks": 0}
+        dump = sc.model_dump(mode="json") if isinstance(data, Scenario) else data
+        return {"scenario": dump, "status": "fault", "fault": str(exc), "ticks": 0}
 
 
-def _load_kernels(data: dict) -> None:
+#: The scenarios of the batches now running on forked pools, by batch: a
+#: forked worker inherits them, so only ``(batch, index)`` crosses the pipe
+#: (no dump in the parent, no pickling, no second validation in the worker:
+#: 0.3 ms of a 9 ms run).
+_SHARED: dict[int, tuple[list[Scenario], bool]] = {}
+
+
+def _run_shared(args: tuple[int, int]) -> dict:
+    """Run scenario ``index`` of the inherited batch ``batch`` (in a forked worker)."""
+    batch, index = args
+    scenarios, truth = _SHARED[batch]
+    return _run_one((scenarios[index], truth))
+
+
+def _load_kernels(sc: Scenario) -> None:
     """Load (or compile) the compiled tick in this process with a two-tick run."""
     from .runner import run
 
-    sc = scenario_from_dict(data)
     try:
         run(
             sc.with_updates(duration_s=2 * sc.sample_time_s),
@@ -112,24 +127,34 @@ def run_batch(
         gives its partial summary with a ``"fault"`` entry instead of
         stopping the batch.
     """
-    items: Sequence[tuple[dict, bool]] = [(sc.model_dump(mode="json"), truth) for sc in scenarios]
-    total = len(items)
+    scs = list(scenarios)
+    total = len(scs)
     n_workers = workers or default_workers()
     out: list[dict[str, Any]] = []
     if n_workers <= 1 or total <= 1:
-        for i, item in enumerate(items):
-            out.append(_run_one(item, noise_thread=True))  # this process only
+        for i, sc in enumerate(scs):
+            out.append(_run_one((sc, truth), noise_thread=True))  # this process only
             if progress:
                 progress(i + 1, total)
         return out
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-    if ctx is not None:
-        _load_kernels(items[0][0])  # once here: the forked workers inherit them
     chunksize = max(1, min(16, total // (4 * n_workers)))
-    # the workers run _run_one with its default noise_thread=False
-    with ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx) as pool:
-        for i, summary in enumerate(pool.map(_run_one, items, chunksize=chunksize)):
-            out.append(summary)
-            if progress:
-                progress(i + 1, total)
+    if ctx is not None:
+        _load_kernels(scs[0])  # once here: the workers inherit them
+        batch = id(scs)
+        _SHARED[batch] = (scs, truth)  # before the pool forks its workers
+        fn, items = _run_shared, [(batch, i) for i in range(total)]
+    else:  # spawned workers: each scenario travels as its dump
+        batch = None
+        fn = _run_one
+        items = [(sc.model_dump(mode="json"), truth) for sc in scs]
+    try:
+        # the workers run _run_one with its default noise_thread=False
+        with ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx) as pool:
+            for i, summary in enumerate(pool.map(fn, items, chunksize=chunksize)):
+                out.append(summary)
+                if progress:
+                    progress(i + 1, total)
+    finally:
+        _SHARED.pop(batch, None)
     return out

@@ -152,11 +152,11 @@ def warm_up(base: dict, truth: bool = True) -> None:
     """
     from ..batch import _load_kernels
 
-    _load_kernels(base)
+    sc = scenario_from_dict(base)
+    _load_kernels(sc)
     if truth:
         from ..runner import simulate_scenario_truth
 
-        sc = scenario_from_dict(base)
         try:
             simulate_scenario_truth(sc.with_updates(duration_s=2 * sc.sample_time_s))
         except Exception:  # pragma: no cover - the truth tasks report it
