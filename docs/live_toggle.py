@@ -3,6 +3,7 @@
 Run from the repository root::
 
     python docs/live_toggle.py [--duration 120] [--period 4] [--settle 0.5] [--json OUT]
+                               [--browser-cpus 0] [--replay-cpus 0]
 
 One run of ``spacehil hil scenarios/virtual_wall.toml --strategy paper --live
 --port 0 --max-age-ticks 1000`` (the simulated testbed, clock-paced at 1 kHz,
@@ -35,6 +36,7 @@ from __future__ import annotations
 import argparse
 import bisect
 import json
+import os
 import sys
 import tempfile
 import threading
@@ -49,10 +51,16 @@ from live_overhead import CHROMIUM_ARGS, start_run  # noqa: E402 - the sibling s
 PAGE, IDLE = "page", "idle"
 
 
-def _browser(url: str, period_s: float, chromium: str, switches: list, stop: threading.Event):
-    """Alternate the page and about:blank every ``period_s`` until ``stop``; log the switches."""
+def _browser(url, period_s, chromium, switches, stop, cpus=None):
+    """Alternate the page and about:blank every ``period_s`` until ``stop``; log the switches.
+
+    ``cpus``: pin this thread first, so that Playwright's driver and the
+    browser it starts (its children) inherit that affinity.
+    """
     from playwright.sync_api import sync_playwright
 
+    if cpus:
+        os.sched_setaffinity(0, cpus)  # 0: this thread (Linux)
     with sync_playwright() as pw:
         b = pw.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS, headless=True)
         page = b.new_page(viewport={"width": 1500, "height": 860})
@@ -99,7 +107,10 @@ def main() -> int:
     ap.add_argument("--settle", type=float, default=0.5, help="seconds dropped after a switch")
     ap.add_argument("--chromium", default="/usr/bin/chromium")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--browser-cpus", default=None, help="pin the browser to these CPUs, e.g. 0")
+    ap.add_argument("--replay-cpus", default=None, help="pin the tick replay to these CPUs, e.g. 0")
     a = ap.parse_args()
+    cpus = lambda v: {int(c) for c in v.split(",")} if v else None  # noqa: E731
     from spacehil.bench.controller import record_measurements, time_controller_ticks
     from spacehil.rt.log import read_log
     from spacehil.rt.timing import calibrate_counter
@@ -116,9 +127,11 @@ def main() -> int:
         raise RuntimeError("the run serves no live page")
     switches: list = []
     stop = threading.Event()
-    th = threading.Thread(target=_browser, args=(found["url"], a.period, a.chromium, switches,
-                                                 stop), daemon=True)  # fmt: skip
+    args = (found["url"], a.period, a.chromium, switches, stop, cpus(a.browser_cpus))
+    th = threading.Thread(target=_browser, args=args, daemon=True)
     th.start()
+    if a.replay_cpus:
+        os.sched_setaffinity(0, cpus(a.replay_cpus))  # this (the main) thread
     batches = []  # (t_start, t_end, ns per tick)
     while p.poll() is None:
         t0 = time.perf_counter_ns()
@@ -155,6 +168,21 @@ def main() -> int:
     h1, h2 = idle[t_recv[idle] < mid], idle[t_recv[idle] >= mid]
     res["idle_1st_half"] = _figures(lat[h1], late[h1], ticks_of(IDLE, lambda t: t < mid))
     res["idle_2nd_half"] = _figures(lat[h2], late[h2], ticks_of(IDLE, lambda t: t >= mid))
+    # paired: each phase against the phase before it (idle->page and page->idle), the
+    # median of those ratios (a stall or a drift moves single pairs, not their median)
+    k_ph = np.array([bisect.bisect_right(ts, t) - 1 for t in t_recv.tolist()])
+    ratios: dict = {"reply_p50_us": [], "reply_p99_us": [], "reply_p999_us": []}
+    q = {"reply_p50_us": 50, "reply_p99_us": 99, "reply_p999_us": 99.9}
+    for j in range(1, len(switches)):
+        a_m = (k_ph == j - 1) & (ph != None)  # noqa: E711 - an object array
+        b_m = (k_ph == j) & (ph != None)  # noqa: E711
+        if a_m.sum() < 1000 or b_m.sum() < 1000:
+            continue
+        pg, il = (b_m, a_m) if switches[j][1] == PAGE else (a_m, b_m)
+        for key, pct in q.items():
+            ratios[key].append(float(np.percentile(lat[pg], pct) / np.percentile(lat[il], pct)))
+    res["paired"] = {k: float(np.median(v)) if v else float("nan") for k, v in ratios.items()}
+    res["paired"]["pairs"] = len(ratios["reply_p50_us"])
     s = json.loads((out / "summary.json").read_text())
     res["run"] = {"status": s["status"], "ticks": s["ticks"], "switches": len(switches),
                   "out": str(out)}  # fmt: skip
@@ -166,6 +194,10 @@ def main() -> int:
         i, g = res[IDLE][k], res[PAGE][k]
         h = res["idle_1st_half"][k] / res["idle_2nd_half"][k]
         print(f"{k:18s} {i:9.2f} {g:9.2f} {g / i:10.3f}   {h:18.3f}")
+    pr = res["paired"]
+    print(f"paired (median of {pr['pairs']} adjacent-phase ratios, page/idle): "
+          f"p50 {pr['reply_p50_us']:.3f}, p99 {pr['reply_p99_us']:.3f}, "
+          f"p99.9 {pr['reply_p999_us']:.3f}")  # fmt: skip
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1))
     return 0
