@@ -21,9 +21,12 @@ the phases alternate within one run, a drift of the machine touches both
 alike, unlike separate runs (which spread by about 30 % here). Printed: the
 figures of each phase and their ratio, page / idle; and the idle phases'
 first half against their second half, which shows how far the machine
-drifted within the run (the alternation cancels such a drift). The ratio
-page / idle still varies from run to run (p50 1.02-1.39 in nine runs here):
-repeat the run.
+drifted within the run (the alternation cancels such a drift); and the
+paired ratios: the median over adjacent phase pairs of each phase's
+percentile against the one before it. Unpinned, the browser and the replay
+also run on the loop's CPU between its ticks (reply p50 page / idle
+1.02-1.39 in eleven runs here); with ``--browser-cpus 0 --replay-cpus 0``
+the loop has CPU 1 to itself (0.954-1.040 in six runs). Repeat the run.
 
 The loop's own work for the page (the stop flag before the reply, the ring
 publish after it) is the same in both phases: this measures the browser and
