@@ -26,7 +26,7 @@ paired ratios: the median over adjacent phase pairs of each phase's
 percentile against the one before it. Unpinned, the browser and the replay
 also run on the loop's CPU between its ticks (reply p50 page / idle
 1.02-1.39 in eleven runs here); with ``--browser-cpus 0 --replay-cpus 0``
-the loop has CPU 1 to itself (0.954-1.040 in six runs). Repeat the run.
+the loop has CPU 1 to itself (0.954-1.040 in nine runs). Repeat the run.
 
 The loop's own work for the page (the stop flag before the reply, the ring
 publish after it) is the same in both phases: this measures the browser and
