@@ -38,6 +38,7 @@ import numpy as np
 
 from ._jit import kernel
 from .logcols import col
+from .math3d import norm
 
 __all__ = [
     "new_state",
@@ -119,9 +120,9 @@ def event_capacity(ticks: int) -> int:
 
 
 @kernel
-def _norm3(a, c):
-    x, y, z = a[c], a[c + 1], a[c + 2]
-    return math.sqrt(x * x + y * y + z * z)
+def _norm_at(row, c):
+    """``||row[c : c + 3]||`` (:func:`spacehil.math3d.norm`)."""
+    return norm((row[c], row[c + 1], row[c + 2]))
 
 
 @kernel
@@ -142,7 +143,7 @@ def track_tick(log, r, st, ev):
     n = st[S_N]
     t = row[_C_T]
     g = row[_C_GATE] > 0.5
-    f = _norm3(row, _C_F)
+    f = _norm_at(row, _C_F)
     if n == 0.0:
         st[S_KE0] = row[_C_KE]
         for j in range(3):
@@ -154,12 +155,10 @@ def track_tick(log, r, st, ev):
         e[2] = t
         if g:
             e[0] = START
-            s = S_FREE_V if st[S_HAS_FREE] > 0.5 else S_V0
-            vx, vy, vz = st[s], st[s + 1], st[s + 2]
-            e[3] = math.sqrt(vx * vx + vy * vy + vz * vz)
+            e[3] = _norm_at(st, S_FREE_V if st[S_HAS_FREE] > 0.5 else S_V0)
         else:
             e[0] = END
-            e[3] = _norm3(row, _C_V)
+            e[3] = _norm_at(row, _C_V)
             e[4] = row[_C_K]
             e[5] = row[_C_C]
             e[6] = st[S_PEAK_F]
@@ -179,7 +178,7 @@ def track_tick(log, r, st, ev):
     if g:
         if math.isfinite(f) and f > st[S_PEAK_F]:
             st[S_PEAK_F] = f
-        ft = _norm3(row, _C_FT)
+        ft = _norm_at(row, _C_FT)
         if math.isfinite(ft) and ft > st[S_PEAK_T]:
             st[S_PEAK_T] = ft
     if row[_C_UPD] > 0.5:
