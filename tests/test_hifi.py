@@ -45,20 +45,40 @@ def test_hifi_within_one_percent_at_a_42_ms_delay_it_was_not_told(scenario):
     assert 0.045 < lag < 0.055, lag
 
 
+K_TRUE = {"virtual_wall": 70_000.0, "docking_2p2hz": 78_630.0}  # the rigs' stiffness [N/m]
+
+
+@pytest.mark.parametrize("scenario", ["virtual_wall", "docking_2p2hz"])
 @pytest.mark.parametrize(
     "updates",
     [
         {"compensation.hifi.robot_delay_s": 0.005},
         {"compensation.hifi.robot_delay_s": 0.003},
-        {"compensation.identification.initial_stiffness_N_per_m": 0.8 * 70_000.0},
-        {"compensation.identification.initial_stiffness_N_per_m": 1.2 * 70_000.0},
+        {"compensation.identification.initial_stiffness_N_per_m": 0.8},
+        {"compensation.identification.initial_stiffness_N_per_m": 1.2},
         {"compensation.hifi.sensor_lag_s": 0.003},
     ],
     ids=["delay+1ms", "delay-1ms", "k-20%", "k+20%", "sensor+1ms"],
 )
-def test_hifi_robust_to_wrong_estimates(updates):
-    err, _ = max_cov_error("virtual_wall", **updates)
-    assert err <= 0.015, f"{updates}: max |dCoV| {err:.4f}"
+def test_hifi_robust_to_wrong_estimates(scenario, updates):
+    key = "compensation.identification.initial_stiffness_N_per_m"
+    if key in updates:  # the prior off by a factor of the rig's true stiffness
+        updates = {key: updates[key] * K_TRUE[scenario]}
+    err, _ = max_cov_error(scenario, **updates)
+    assert err <= 0.015, f"{scenario} {updates}: max |dCoV| {err:.4f}"
+
+
+@pytest.mark.parametrize("delay", [0.004, 0.022])
+def test_without_noise_hifi_renders_the_soft_wall_within_five_hundredths_of_a_percent(delay):
+    """With the noise off, what is left is the rendering's own error, collision by
+    collision. On the 20 N/mm wall the rise below the gate lasts longest, the
+    stiffness prior (50 N/mm) is furthest off, and the force's last newtons go
+    on after the gate has closed: the first contact of each face used to
+    render 0.2 % too much rebound, and every later collision inherited it."""
+    err, res = max_cov_error(
+        "soft_wall", **{"robot.transport_delay_s": delay, "sensor.noise_force_N": 0.0}
+    )
+    assert err <= 0.0005, f"{delay * 1e3:g} ms: max |dCoV| {err:.5f}"
 
 
 def test_without_its_online_lag_estimate_a_wrong_delay_estimate_hurts():

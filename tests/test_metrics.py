@@ -257,3 +257,63 @@ def test_tracker_fed_in_chunks_equals_a_plain_pass(ticks, cuts):
     got = [(r["i_start"], r["i_end"], r["peak_force_N"], r["peak_true_force_N"]) for r in recs]
     assert got == ref
     assert (tr.n_updates, tr.n_negative) == (n_upd, n_neg)
+
+
+# ------------------------------------------------------------------ rebound
+def _two_collisions(tail_ticks: int, reopen_at: int | None = None):
+    """Gate open over ticks 10-19 and 60-69; the rendered wrench goes on for
+    ``tail_ticks`` after each closing (a strategy rendering the force's last
+    newtons); the speed is the tick index (so the record names the tick)."""
+    n = 100
+    gate = np.zeros(n)
+    gate[10:20] = gate[60:70] = 1.0
+    if reopen_at is not None:
+        gate[reopen_at : reopen_at + 3] = 1.0
+    comp = np.zeros((n, 6))
+    comp[10 : 20 + tail_ticks, 0] = 3.0
+    comp[60 : 70 + tail_ticks, 0] = 3.0
+    t = np.arange(n) * DT
+    force = np.zeros((n, 3))
+    force[:, 0] = np.where(gate > 0.5, 10.0, 0.0)
+    v = np.zeros((n, 3))
+    v[:, 0] = np.arange(n, dtype=float)
+    return t, gate, force, v, comp
+
+
+def test_speed_out_is_taken_once_the_rendered_wrench_has_ended():
+    t, gate, force, v, comp = _two_collisions(tail_ticks=4)
+    recs = find_collisions(t, gate, force, v, F_OFF, 1.0, wrench_comp=comp)
+    assert [r["i_end"] for r in recs] == [20, 70], "the collision still ends at the gate's closing"
+    assert [r["speed_out_mps"] for r in recs] == [24.0, 74.0], "the first tick with no wrench"
+    assert [r["speed_out_mps"] for r in find_collisions(t, gate, force, v, F_OFF, 1.0)] == [
+        20.0,
+        70.0,
+    ], "without the rendered wrench: the closing tick, as before"
+    # a gated strategy: the wrench ends with the gate, so nothing changes
+    t, gate, force, v, comp = _two_collisions(tail_ticks=0)
+    recs = find_collisions(t, gate, force, v, F_OFF, 1.0, wrench_comp=comp)
+    assert [r["speed_out_mps"] for r in recs] == [20.0, 70.0]
+
+
+def test_speed_out_falls_back_to_the_closing_where_the_wrench_never_ends():
+    t, gate, force, v, comp = _two_collisions(tail_ticks=4)
+    comp[:, 3] = 1e-3  # a strategy rendering the sensor's noise all the time (`none`)
+    recs = find_collisions(t, gate, force, v, F_OFF, 1.0, wrench_comp=comp)
+    assert [r["speed_out_mps"] for r in recs] == [20.0, 70.0]
+    # the gate opens again (tick 22) before the tail (to tick 23) has ended
+    t, gate, force, v, comp = _two_collisions(tail_ticks=4, reopen_at=22)
+    recs = find_collisions(t, gate, force, v, F_OFF, 1.0, wrench_comp=comp)
+    assert recs[0]["i_end"] == 20 and recs[0]["speed_out_mps"] == 20.0
+
+
+@pytest.mark.parametrize("chunk", [1, 3, 7, 21, 100])
+def test_the_rebound_is_found_across_chunks(chunk):
+    from spacehil.metrics import CollisionTracker
+
+    t, gate, force, v, comp = _two_collisions(tail_ticks=6)
+    zero = np.all(comp == 0.0, axis=1)
+    tr = CollisionTracker(F_OFF, 1.0)
+    for a in range(0, len(t), chunk):
+        s = slice(a, a + chunk)
+        tr.update(t[s], gate[s], np.linalg.norm(force[s], axis=1), v[s, 0], wrench_zero=zero[s])
+    assert [r["speed_out_mps"] for r in tr.records()] == [26.0, 76.0]

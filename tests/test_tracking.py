@@ -35,6 +35,7 @@ def _reference(sc, log, chunk):
             *(c[_T[k]] for k in ("t_s", "in_contact", "F_mea_norm_N", "v_des_norm_mps")),
             *(c[_T[k]] for k in ("F_true_norm_N", "k_hat_N_per_m", "c_hat_Ns_per_m")),
             c[_T["id_updated"]],
+            c[_T["comp_wrench_zero"]],
         )
         en.update(c)
         port.update(c)
@@ -71,6 +72,7 @@ def _same(a, b):
         ("docking_2p2hz", "hifi", 1000),
         ("offcentre_impact", "tdpn2port", 333),
         ("soft_wall", "none", 8192),
+        ("soft_wall", "hifi", 97),
     ],
 )
 def test_the_compiled_tracker_gives_what_the_array_trackers_give(
@@ -108,6 +110,10 @@ def test_the_compiled_tracker_gives_what_the_array_trackers_give(
     np.testing.assert_array_equal(log, res.log)
     _same(tracker.port_records(), port)
     assert (tracker.n_updates, tracker.n_negative) == counts
+    if strategy == "hifi":  # it renders past the gate's closing: the rebound is later
+        v = np.stack([res.series[f"des_v{a}_mps"] for a in "xyz"], axis=1)
+        at_close = [float(np.linalg.norm(v[c["i_end"]])) for c in coll]
+        assert any(c["speed_out_mps"] != s for c, s in zip(coll, at_close, strict=True))
 
 
 def test_a_faulting_run_tracks_its_faulting_row():

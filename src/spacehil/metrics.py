@@ -7,7 +7,14 @@ ends when it falls below ``force_off`` (hysteresis). For each collision:
 * ``speed_in_mps``: the port speed ``||v_des||`` at the last tick before the
   collision whose force was below ``force_off`` (free flight, so the speed is
   not biased by the onset of the force);
-* ``speed_out_mps``: ``||v_des||`` at the first tick after the collision;
+* ``speed_out_mps``: ``||v_des||`` once the collision's wrench has ended:
+  at the first tick from the gate's closing on at which the dynamics gets no
+  wrench (the rendered wrench is zero) while the gate stays shut. A strategy
+  may render the force's last newtons after the gate has closed (``hifi``
+  renders its contact window), and the rebound is the speed after them; where
+  the rendered wrench never becomes zero before the gate opens again
+  (``none`` renders the sensor's noise in free flight), or is not given, the
+  speed at the closing tick;
 * ``peak_force_N``: the largest measured ``||F||`` in the interval
   (``peak_true_force_N``: the same of the true contact force);
 * ``cov = speed_out / v0``: coefficient of velocity, rebound speed over the
@@ -155,6 +162,34 @@ def _scan_gate(in_contact, fmag, ftrue, upd, c_hat, force_off, was_in, last_free
     return n_ev, n_upd, n_neg
 
 
+def settle_index(ok: np.ndarray, opens: np.ndarray, i: int) -> tuple[int | None, bool]:
+    """Where a collision that closed at index ``i`` of a chunk rebounds (module docstring).
+
+    Parameters
+    ----------
+    ok : (m,) int array
+        The chunk's indices, ascending, at which the gate is shut and the
+        rendered wrench is zero.
+    opens : (o,) int array
+        The chunk's indices, ascending, at which the gate opens.
+    i : int
+        The closing's index (0 for a closing carried over from an earlier chunk).
+
+    Returns
+    -------
+    j : int or None
+        The rebound's index, None where there is none in this chunk.
+    pending : bool
+        Whether a later chunk may still hold it (the gate did not open again).
+    """
+    a = int(np.searchsorted(ok, i))
+    b = int(np.searchsorted(opens, i, side="right"))
+    nxt = int(opens[b]) if b < len(opens) else None
+    if a < len(ok) and (nxt is None or ok[a] < nxt):
+        return int(ok[a]), False
+    return None, nxt is None
+
+
 class CollisionTracker:
     """Collisions of a run, fed chunk by chunk (the definitions of the module docstring).
 
@@ -175,15 +210,27 @@ class CollisionTracker:
         self._open: dict | None = None  # the collision still in contact
         self.n_updates = 0  # identifier updates seen
         self.n_negative = 0  # ... of them with a negative raw damping estimate
+        self._settling: dict | None = None  # a closed collision waiting for its rebound
 
     def update(
-        self, t_s, in_contact, fmag, speed, ftrue=None, k_hat=None, c_hat=None, updated=None
+        self,
+        t_s,
+        in_contact,
+        fmag,
+        speed,
+        ftrue=None,
+        k_hat=None,
+        c_hat=None,
+        updated=None,
+        wrench_zero=None,
     ):
         """Feed one chunk of ticks.
 
         The chunk is the times, gate flags, ``||F_mea||``, ``||v_des||`` (and
         optionally ``||F_true||``, ``k_hat``, ``c_hat``, identifier-update
-        flags), all (n,).
+        flags, and flags of the ticks whose rendered wrench is zero, for the
+        rebound: without them a collision's speed out is the closing tick's),
+        all (n,).
         """
         n = len(t_s)
         if n == 0:
@@ -207,6 +254,19 @@ class CollisionTracker:
         )
         self.n_updates += int(n_upd)
         self.n_negative += int(n_neg)
+        if wrench_zero is not None:
+            gate = in_contact > 0.5
+            ok = np.flatnonzero((np.asarray(wrench_zero) > 0.5) & ~gate)
+            opens = np.flatnonzero(gate & ~np.concatenate(([self._in], gate[:-1])))
+        if self._settling is not None:  # a closing of an earlier chunk
+            if wrench_zero is None:
+                self._settling = None
+            else:
+                j, pending = settle_index(ok, opens, 0)
+                if j is not None:
+                    self._settling["speed_out_mps"] = float(speed[j])
+                if not pending:
+                    self._settling = None
         for k in range(n_ev):
             i, is_start = int(ev[k] >> 1), int(ev[k] & 1)
             if is_start:
@@ -238,6 +298,11 @@ class CollisionTracker:
                     del rec["peak_true_force_N"]
                 self._records.append(rec)
                 self._open = None
+                if wrench_zero is not None:
+                    j, pending = settle_index(ok, opens, i)
+                    if j is not None:
+                        rec["speed_out_mps"] = float(speed[j])
+                    self._settling = rec if pending else None
         if self._open is not None:  # still in contact at the chunk's end
             self._peaks(seg_max[n_ev], ftrue is not None)
         if last_free[-1] >= 0:
@@ -265,6 +330,7 @@ def find_collisions(
     force_off_N: float,
     v0_mps: float,
     force_true: np.ndarray | None = None,
+    wrench_comp: np.ndarray | None = None,
 ) -> list[dict]:
     """Collision records of a rendered run (module docstring), from whole arrays.
 
@@ -284,6 +350,9 @@ def find_collisions(
         Initial speed for the CoV [m/s].
     force_true : (n, 3) array, optional
         True contact force [N].
+    wrench_comp : (n, 6) array, optional
+        The rendered wrench (the dynamics' input; ``comp_*``), for the
+        rebound; without it a collision's speed out is its closing tick's.
 
     Returns
     -------
@@ -297,6 +366,7 @@ def find_collisions(
         np.linalg.norm(force_mea, axis=1),
         np.linalg.norm(v_des, axis=1),
         np.linalg.norm(force_true, axis=1) if force_true is not None else None,
+        wrench_zero=None if wrench_comp is None else np.all(np.asarray(wrench_comp) == 0.0, axis=1),
     )
     return tr.records()
 

@@ -28,7 +28,7 @@ import numpy as np
 from . import trackscan as ts
 from .config import Scenario
 from .logcols import col
-from .metrics import _add_coefficients
+from .metrics import _add_coefficients, settle_index
 
 __all__ = [
     "RunTracker",
@@ -45,6 +45,7 @@ TRACK_ROWS = (
     "t_s", "in_contact", "k_hat_N_per_m", "c_hat_Ns_per_m", "id_updated", "kinetic_energy_J",
     "E_port_J", "penetration_m", "des_vx_mps", "des_vy_mps", "des_vz_mps", "des_wx_radps",
     "des_wy_radps", "des_wz_radps", "F_mea_norm_N", "v_des_norm_mps", "F_true_norm_N",
+    "comp_wrench_zero",
 )  # fmt: skip
 _T = {name: i for i, name in enumerate(TRACK_ROWS)}
 _NORMS = {"F_mea_norm_N": "mea_Fx_N", "v_des_norm_mps": "des_vx_mps", "F_true_norm_N": "true_Fx_N"}
@@ -62,11 +63,15 @@ def track_rows(log: np.ndarray) -> np.ndarray:
     -------
     (len(TRACK_ROWS), n) array
         One row per :data:`TRACK_ROWS` entry; the norms are
-        ``sqrt(x*x + y*y + z*z)`` of the three columns.
+        ``sqrt(x*x + y*y + z*z)`` of the three columns, and
+        ``comp_wrench_zero`` is 1 where the six ``comp_*`` columns are 0.
     """
     x = np.empty((len(TRACK_ROWS), log.shape[0]))
     for k, name in enumerate(TRACK_ROWS):
-        if name in _NORMS:
+        if name == "comp_wrench_zero":
+            c = col("comp_Fx_N")
+            x[k] = np.all(log[:, c : c + 6] == 0.0, axis=1)
+        elif name in _NORMS:
             c = col(_NORMS[name])
             a, b, d = log[:, c], log[:, c + 1], log[:, c + 2]
             x[k] = np.sqrt(a * a + b * b + d * d)
@@ -136,9 +141,12 @@ class PortTracker:
     of a rendered run beside its collision records, kept apart from them (the
     collision records are the golden reference and keep their keys):
 
-    * at every end of a gate interval (the tick a collision record's
-      ``i_end`` names): the port velocity ``v_des`` and the relative angular
-      velocity ``w_des`` (sensor axes) and the kinetic energy;
+    * at every end of a gate interval (keyed by the tick a collision
+      record's ``i_end`` names): the port velocity ``v_des``, the relative
+      angular velocity ``w_des`` (sensor axes) and the kinetic energy at the
+      rebound, the first tick from the closing on at which the rendered
+      wrench is zero while the gate stays shut (the closing tick's where
+      there is none: :mod:`spacehil.metrics`);
     * every interval of *real* contact: the facility's penetration
       (``penetration_m``) above zero, its start and end located between ticks
       by linear interpolation of the penetration. A collision's contact
@@ -163,6 +171,15 @@ class PortTracker:
         self._in = False  # gate at the last tick seen
         self._last: tuple[float, float] | None = None  # (t, penetration) of the last tick
         self._touch: float | None = None  # start of the real contact still open
+        self._settling: int | None = None  # the closing (global tick) waiting for its rebound
+
+    def _port_at(self, i_end: int, x: np.ndarray, j: int) -> None:
+        self.gate_end(
+            i_end,
+            [float(x[r, j]) for r in _V],
+            [float(x[r, j]) for r in _W],
+            float(x[_T["kinetic_energy_J"], j]),
+        )
 
     def update(self, x: np.ndarray) -> None:
         """Take one chunk of track rows.
@@ -180,13 +197,21 @@ class PortTracker:
         prev = np.empty(n, dtype=bool)
         prev[0] = self._in
         prev[1:] = gate[:-1]
+        ok = np.flatnonzero((x[_T["comp_wrench_zero"]] > 0.5) & ~gate)
+        opens = np.flatnonzero(gate & ~prev)
+        if self._settling is not None:  # a closing of an earlier chunk
+            j, pending = settle_index(ok, opens, 0)
+            if j is not None:
+                self._port_at(self._settling, x, j)
+            if not pending:
+                self._settling = None
         for i in np.flatnonzero(prev & ~gate):
-            self.gate_end(
-                self._n + int(i),
-                [float(x[r, i]) for r in _V],
-                [float(x[r, i]) for r in _W],
-                float(x[_T["kinetic_energy_J"], i]),
-            )
+            i = int(i)
+            self._port_at(self._n + i, x, i)
+            j, pending = settle_index(ok, opens, i)
+            if j is not None:
+                self._port_at(self._n + i, x, j)
+            self._settling = self._n + i if pending else None
         self._in = bool(gate[-1])
         pen = x[_T["penetration_m"]]
         touching = pen > 0.0  # NaN (a faulting tick, a real rig): not touching
@@ -324,6 +349,7 @@ class RunTracker:
         self._events = np.empty((0, ts.EVENT_WIDTH))
         self._records: list[dict] = []
         self._open: dict | None = None
+        self._settling: tuple[int, dict | None] | None = None  # (i_end, its record)
         self.energy = EnergyEnds()
         self.port = PortTracker()
 
@@ -351,6 +377,7 @@ class RunTracker:
         for e in self._events[:n_ev].tolist():
             kind, i = e[0], int(e[1])
             if kind == ts.START:
+                self._settling = None
                 self._open = {
                     "i_start": i,
                     "t_start_s": e[2],
@@ -370,7 +397,17 @@ class RunTracker:
                     rec["c_hat_Ns_per_m"] = e[5]
                     self._records.append(rec)
                     self._open = None
+                    self._settling = (i, rec)
+                else:
+                    self._settling = (i, None)
                 self.port.gate_end(i, e[8:11], e[11:14], e[14])
+            elif kind == ts.SETTLE:
+                if self._settling is not None:  # the rebound, once the wrench has ended
+                    i_end, rec = self._settling
+                    if rec is not None:
+                        rec["speed_out_mps"] = e[3]
+                    self.port.gate_end(i_end, e[8:11], e[11:14], e[14])
+                    self._settling = None
             else:
                 self.port.crossing(kind == ts.TOUCH, e[2], e[3], e[4], e[5])
         st[ts.S_N_EV] = 0.0

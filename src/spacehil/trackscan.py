@@ -20,6 +20,14 @@ What is tracked is defined by the array-based reference trackers,
   speed, ``k_hat``, ``c_hat``, the port velocity and angular velocity and the
   kinetic energy at that tick, and the largest finite ``||F_mea||`` and
   ``||F_true||`` over the ticks in contact);
+* the rebound: the first tick from a closing on at which the dynamics gets
+  no wrench (the rendered wrench ``comp_*`` is zero) while the gate stays
+  shut (``SETTLE``, with the speed, the port velocity and angular velocity
+  and the kinetic energy there). A strategy may render the force's last
+  newtons after the gate has closed (``hifi`` renders its contact window);
+  the rebound is the speed once that has ended. There is no ``SETTLE`` where
+  the gate opens again first or the wrench is never zero (``none`` renders
+  the sensor's noise in free flight): the closing's values stand;
 * the real contact (``penetration_m > 0``; NaN is no contact): each
   ``TOUCH`` and ``RELEASE`` with the penetration at the tick before and at
   the tick itself, so that Python interpolates the crossing time;
@@ -49,6 +57,7 @@ __all__ = [
     "END",
     "TOUCH",
     "RELEASE",
+    "SETTLE",
 ]
 
 # state vector slots
@@ -69,13 +78,15 @@ S_LAST_PEN = 17  # penetration at the last tick
 S_TOUCH = 18  # real contact at the last tick (0/1)
 S_N_EV = 19  # events in the buffer (the reader sets it back to 0)
 S_FORCE_OFF = 20  # the gate's release threshold [N]
-N_STATE = 21
+S_SETTLE = 21  # a closing waits for its rebound (0/1)
+N_STATE = 22
 
 #: event kinds (column 0 of an event row); column 1 is the event's global tick
-START, END, TOUCH, RELEASE = 1.0, 2.0, 3.0, 4.0
+START, END, TOUCH, RELEASE, SETTLE = 1.0, 2.0, 3.0, 4.0, 5.0
 #: columns of an event row: START (t, speed_in), END (t, speed_out, k_hat,
 #: c_hat, peak_F, peak_F_true, v_des 3, w_des 3, kinetic energy), TOUCH and
-#: RELEASE (t0, pen0, t1, pen1)
+#: RELEASE (t0, pen0, t1, pen1), SETTLE (t, speed_out, -, -, -, -, v_des 3,
+#: w_des 3, kinetic energy)
 EVENT_WIDTH = 16
 
 _C_T = col("t_s")
@@ -90,6 +101,7 @@ _C_UPD = col("id_updated")
 _C_KE = col("kinetic_energy_J")
 _C_E = col("E_port_J")
 _C_PEN = col("penetration_m")
+_C_COMP = col("comp_Fx_N")  # the rendered wrench, six columns
 
 
 def new_state(force_off_N: float) -> np.ndarray:
@@ -115,14 +127,27 @@ def new_state(force_off_N: float) -> np.ndarray:
 
 
 def event_capacity(ticks: int) -> int:
-    """Event rows a chunk of ``ticks`` ticks may append (two a tick at most)."""
-    return 2 * int(ticks) + 2
+    """Event rows a chunk of ``ticks`` ticks may append (three a tick at most)."""
+    return 3 * int(ticks) + 2
 
 
 @kernel
 def _norm_at(row, c):
     """``||row[c : c + 3]||`` (:func:`spacehil.math3d.norm`)."""
     return norm((row[c], row[c + 1], row[c + 2]))
+
+
+@kernel
+def _port_event(e, row, n, t, kind):
+    """Fill an event row with the tick's speed, port velocities and kinetic energy."""
+    e[0] = kind
+    e[1] = n
+    e[2] = t
+    e[3] = _norm_at(row, _C_V)
+    for j in range(3):
+        e[8 + j] = row[_C_V + j]
+        e[11 + j] = row[_C_W + j]
+    e[14] = row[_C_KE]
 
 
 @kernel
@@ -156,21 +181,28 @@ def track_tick(log, r, st, ev):
         if g:
             e[0] = START
             e[3] = _norm_at(st, S_FREE_V if st[S_HAS_FREE] > 0.5 else S_V0)
+            st[S_SETTLE] = 0.0
         else:
-            e[0] = END
-            e[3] = _norm_at(row, _C_V)
+            _port_event(e, row, n, t, END)
             e[4] = row[_C_K]
             e[5] = row[_C_C]
             e[6] = st[S_PEAK_F]
             e[7] = st[S_PEAK_T]
-            for j in range(3):
-                e[8 + j] = row[_C_V + j]
-                e[11 + j] = row[_C_W + j]
-            e[14] = row[_C_KE]
+            st[S_SETTLE] = 1.0
         st[S_N_EV] = k + 1
         st[S_PEAK_F] = -np.inf
         st[S_PEAK_T] = -np.inf
         st[S_GATE] = 1.0 if g else 0.0
+    if st[S_SETTLE] > 0.5:
+        zero = True
+        for j in range(6):
+            if row[_C_COMP + j] != 0.0:  # NaN too
+                zero = False
+        if zero:
+            k = int(st[S_N_EV])
+            _port_event(ev[k], row, n, t, SETTLE)
+            st[S_N_EV] = k + 1
+            st[S_SETTLE] = 0.0
     if f < st[S_FORCE_OFF]:
         st[S_HAS_FREE] = 1.0
         for j in range(3):

@@ -28,6 +28,13 @@ and delay), so the force the dynamics gets belongs to an even older position.
    model this is the contact force at the virtual state; with a model error
    ``dk`` it is off by ``dk (x_des - x_r)``, and step 1 keeps ``x_des - x_r``
    small: the errors multiply.
+3. **Once a face's surface is known** (identified where the spring's force
+   vanishes) the correction is rendered in a window that opens just before
+   the surface, whatever the gate says; **before** (a face's first contact),
+   the rise the gate did not let through is given back as its impulse when
+   the gate opens, including the part below the noise floor (the triangle of
+   a straight rise), and until the identifier's first update the stiffness is
+   the one that rise shows (the prior, a datasheet value, can be far off).
 
 The moment gets ``r x dF`` (Eq. 14) with ``r`` the model's contact point.
 Out of contact the wrench is zero (gated, as every strategy but ``none``).
@@ -36,6 +43,8 @@ It sees only the measured joints and wrench, its own state and its config
 """
 
 from __future__ import annotations
+
+import math
 
 from pydantic import Field
 
@@ -97,6 +106,7 @@ STATE = (
     i8("hifi_known", 2, "flag", "1 once a face's surface was estimated"),
     i8("hifi_face", (), "code", "the face of the current contact window (-1: none)"),
     f8("hifi_L", (), "s", "robot's total lag estimate tau_d + tau_s (identified in free flight)"),
+    f8("hifi_k", (), "N/m", "stiffness in use: identified, or the first rise's (nan: the prior)"),
 )
 
 
@@ -131,16 +141,35 @@ def _model_force(k, c, x, v, n0, n1, n2, s):
 
 
 @kernel
-def _rise_impulse(m, d, n0, n1, n2):
-    """The impulse [N s] of the force's rise before the gate opened (from the identifier's ring).
+def _rise_fit(m, d, n0, n1, n2):
+    """The force's rise before the gate opened, from the identifier's ring.
 
-    The measured force along ``n`` over the ticks before this one, back while
-    it stays above ``noise_floor`` (at most the ring's length).
+    The samples along ``n`` before this tick, back while they stay above
+    ``noise_floor`` (at most the ring's length), give
+
+    * the impulse of the rise: their sum, plus the part below the floor,
+      where the noise hides the force: the triangle of a straight rise from
+      zero, ``F_a^2 / (2 dF/dt)``, with ``F_a`` the fitted force at the
+      earliest sample's start and ``dF/dt`` the least-squares slope of force
+      over time (at most ``F_a / 2`` times the samples' span: a slower rise
+      is a fit the noise has spoiled);
+    * the stiffness the rise shows: the least-squares slope of force over
+      the penetration (``nan`` with fewer than three samples).
+
+    Returns
+    -------
+    imp : float
+        [N s]
+    k : float
+        [N/m]
     """
     b = d.id_buf
     n = m.id_len
     h = d.id_head
+    dt = m.dt
     imp = 0.0
+    cnt = 0
+    st = sf = sp = stt = stf = spp = spf = 0.0
     for j in range(1, n):
         r = h - j
         if r < 0:
@@ -148,8 +177,31 @@ def _rise_impulse(m, d, n0, n1, n2):
         f = b[r, 0] * n0 + b[r, 1] * n1 + b[r, 2] * n2
         if not f > m.hifi_noise_floor:
             break
-        imp += f * m.dt
-    return imp
+        p = b[r, 3] * n0 + b[r, 4] * n1 + b[r, 5] * n2
+        t = -j * dt
+        imp += f * dt
+        cnt += 1
+        st += t
+        sf += f
+        sp += p
+        stt += t * t
+        stf += t * f
+        spp += p * p
+        spf += p * f
+    k = math.nan
+    if cnt >= 3:
+        vt = stt - st * st / cnt
+        vp = spp - sp * sp / cnt
+        if vt > 0.0:
+            rate = (stf - st * sf / cnt) / vt  # dF/dt
+            if rate > 0.0:
+                t_a = -cnt * dt - 0.5 * dt  # start of the earliest sample
+                f_a = sf / cnt + rate * (t_a - st / cnt)
+                if f_a > 0.0:  # a rise slower than the samples': a noisy fit
+                    imp += min(f_a * f_a / (2.0 * rate), 0.5 * f_a * cnt * dt)
+        if vp > 0.0:
+            k = (spf - sp * sf / cnt) / vp
+    return imp, k
 
 
 @kernel
@@ -170,7 +222,11 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
     """Identification, the model-corrected force and the led command (module docstring)."""
     measured_as_is(d)
     c = identification_block(m, d, p_act, v_act, in_contact, started)
-    k = d.id_X[0]
+    # the stiffness: the identifier's latest update, else the first rise's (the
+    # prior, a datasheet value, can be far off the contact at hand)
+    if d.id_updated != 0:
+        d.hifi_k = d.id_X[0]
+    k = d.hifi_k if d.hifi_k == d.hifi_k else d.id_X[0]
     if not k > 0.0:
         k = 0.0
     w = d.w_valid
@@ -180,9 +236,12 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
     vr = (b[h, 6], b[h, 7], b[h, 8])
     fn = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) ** 0.5
     # the face of this contact: the measured force's direction while the gate is on
+    # (kept while the force is too small for its direction to tell the faces apart)
     if in_contact and fn > 0.0:
         n0, n1, n2 = w[0] / fn, w[1] / fn, w[2] / fn
-        f = _face_of(d, n0, n1, n2)
+        f = d.hifi_face
+        if f < 0 or fn > m.hifi_s_force:
+            f = _face_of(d, n0, n1, n2)
         if f >= 0:
             d.hifi_face = f
             if d.hifi_known[f] == 0:
@@ -242,7 +301,11 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
         dv = (v_des[0] - vr[0]) * n0 + (v_des[1] - vr[1]) * n1 + (v_des[2] - vr[2]) * n2
         dF = k * dx + c * dv
         if started:  # the impulse of the rise the gate did not let through, given now
-            dF += _rise_impulse(m, d, n0, n1, n2) / m.dt
+            imp, k_rise = _rise_fit(m, d, n0, n1, n2)
+            dF += imp / m.dt
+            k0 = m.id_X0[0]
+            if d.id_updates == 0 and 0.1 * k0 < k_rise < 10.0 * k0:  # nothing identified yet
+                d.hifi_k = k_rise
         d.w_lead[0] += dF * n0
         d.w_lead[1] += dF * n1
         d.w_lead[2] += dF * n2
@@ -292,5 +355,9 @@ STRATEGY = Strategy(
     state=STATE,
     build=_build,
     log_columns=tuple(c for c in STRATEGY_COLUMNS if c.name.startswith("hifi_")),
-    init=lambda sc, cfg, p: {"hifi_face": -1, "hifi_L": p["hifi_tau_d"] + p["hifi_tau_s"]},
+    init=lambda sc, cfg, p: {
+        "hifi_face": -1,
+        "hifi_L": p["hifi_tau_d"] + p["hifi_tau_s"],
+        "hifi_k": float("nan"),
+    },
 )
