@@ -185,7 +185,7 @@ class LiveHub:
             ft = rows[:, fi["true_Fx_N"] : fi["true_Fx_N"] + 3]
             vd = rows[:, fi["des_vx_mps"] : fi["des_vx_mps"] + 3]
             va = rows[:, fi["act_vx_mps"] : fi["act_vx_mps"] + 3]
-            self._collide(rows, fi, t, fm, ft, vd, va)
+            self._collide(rows, fi, t, fm, ft, vd, va, fc)
             k = rows[:, fi["k_hat_N_per_m"]]
             c = rows[:, fi["c_hat_Ns_per_m"]]
             fk = np.flatnonzero(np.isfinite(k))
@@ -224,7 +224,7 @@ class LiveHub:
         self.messages += 1
         return _sse(msg)
 
-    def _collide(self, rows, fi, t, fm, ft, vd, va) -> None:
+    def _collide(self, rows, fi, t, fm, ft, vd, va, fc) -> None:
         gate = rows[:, fi["in_contact"]]
         fmag = np.linalg.norm(fm, axis=1)
         if not np.all(np.isfinite(gate)):  # the emulator: no controller gate; the same hysteresis
@@ -243,9 +243,12 @@ class LiveHub:
         c = rows[:, fi["c_hat_Ns_per_m"]]
         upd = rows[:, fi["id_updated"]]
         has_id = bool(np.all(np.isfinite(k)))
+        # the rebound once the rendered wrench has ended (spacehil.metrics); the ring
+        # carries its force only (an emulator's NaN: never, the closing tick's speed)
         self.tracker.update(
             t, np.nan_to_num(gate), np.nan_to_num(fmag), np.nan_to_num(speed), ftrue,
             k if has_id else None, c if has_id else None, np.nan_to_num(upd),
+            wrench_zero=np.all(fc == 0.0, axis=1),
         )  # fmt: skip
 
     def _table(self) -> list[dict]:
