@@ -306,14 +306,21 @@ def test_speed_out_falls_back_to_the_closing_where_the_wrench_never_ends():
     assert recs[0]["i_end"] == 20 and recs[0]["speed_out_mps"] == 20.0
 
 
-@pytest.mark.parametrize("chunk", [1, 3, 7, 21, 100])
-def test_the_rebound_is_found_across_chunks(chunk):
+@pytest.mark.parametrize("chunk", [1, 3, 7, 11, 21, 100])
+@pytest.mark.parametrize("reopen", [False, True])
+def test_the_rebound_is_found_across_chunks(chunk, reopen):
+    """The same rebound however the run is chunked; a reopening gate (at tick
+    22, a chunk's first tick with chunks of 1 and 11) ends the wait."""
     from spacehil.metrics import CollisionTracker
 
-    t, gate, force, v, comp = _two_collisions(tail_ticks=6)
+    t, gate, force, v, comp = _two_collisions(tail_ticks=6, reopen_at=22 if reopen else None)
     zero = np.all(comp == 0.0, axis=1)
     tr = CollisionTracker(F_OFF, 1.0)
     for a in range(0, len(t), chunk):
         s = slice(a, a + chunk)
         tr.update(t[s], gate[s], np.linalg.norm(force[s], axis=1), v[s, 0], wrench_zero=zero[s])
-    assert [r["speed_out_mps"] for r in tr.records()] == [26.0, 76.0]
+    recs = tr.records()
+    if reopen:  # closings at 20, 25 (the short one) and 70
+        assert [r["speed_out_mps"] for r in recs] == [20.0, 26.0, 76.0]
+    else:
+        assert [r["speed_out_mps"] for r in recs] == [26.0, 76.0]

@@ -173,7 +173,8 @@ def settle_index(ok: np.ndarray, opens: np.ndarray, i: int) -> tuple[int | None,
     opens : (o,) int array
         The chunk's indices, ascending, at which the gate opens.
     i : int
-        The closing's index (0 for a closing carried over from an earlier chunk).
+        The closing's index (0 for a closing carried over from an earlier
+        chunk: an opening at 0 then comes first).
 
     Returns
     -------
@@ -183,7 +184,7 @@ def settle_index(ok: np.ndarray, opens: np.ndarray, i: int) -> tuple[int | None,
         Whether a later chunk may still hold it (the gate did not open again).
     """
     a = int(np.searchsorted(ok, i))
-    b = int(np.searchsorted(opens, i, side="right"))
+    b = int(np.searchsorted(opens, i))  # the first opening at or after i (none at a closing)
     nxt = int(opens[b]) if b < len(opens) else None
     if a < len(ok) and (nxt is None or ok[a] < nxt):
         return int(ok[a]), False
