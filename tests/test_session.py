@@ -155,15 +155,8 @@ def test_run_chunk_by_hand_like_a_real_time_runner(scenario, reference):
     assert session.counters() == reference.summary["counters"]
 
 
-def test_a_fault_stops_the_session_with_its_row(scenario):
-    bad = scenario.with_updates(
-        duration_s=20.0,
-        **{
-            "initial.relative_velocity_mps": [0.0, 0.0, 0.4],
-            "safety.max_speed_mps": 5.0,
-            "contact.gap_m": 1.0,
-        },
-    )
+def test_a_fault_stops_the_session_with_its_row(scenario, runaway_updates):
+    bad = scenario.with_updates(**runaway_updates)
     with pytest.raises(RunFault) as exc:
         spacehil.run(bad, truth=False)
     partial = exc.value.partial

@@ -116,16 +116,9 @@ def test_the_compiled_tracker_gives_what_the_array_trackers_give(
         assert any(c["speed_out_mps"] != s for c, s in zip(coll, at_close, strict=True))
 
 
-def test_a_faulting_run_tracks_its_faulting_row():
+def test_a_faulting_run_tracks_its_faulting_row(runaway_updates):
     """The row of the tick that faulted (NaN where it did not get) is tracked too."""
-    sc = spacehil.load_scenario(SCENARIOS / "virtual_wall.toml").with_updates(
-        duration_s=20.0,
-        **{
-            "initial.relative_velocity_mps": [0.0, 0.0, 0.4],
-            "safety.max_speed_mps": 5.0,
-            "contact.gap_m": 1.0,
-        },
-    )
+    sc = spacehil.load_scenario(SCENARIOS / "virtual_wall.toml").with_updates(**runaway_updates)
     with pytest.raises(RunFault) as exc:
         spacehil.run(sc, truth=False)
     partial = exc.value.partial
