@@ -10,6 +10,7 @@ estimates are off on purpose.
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -79,6 +80,43 @@ def test_without_noise_hifi_renders_the_soft_wall_within_five_hundredths_of_a_pe
         "soft_wall", **{"robot.transport_delay_s": delay, "sensor.noise_force_N": 0.0}
     )
     assert err <= 0.0005, f"{delay * 1e3:g} ms: max |dCoV| {err:.5f}"
+
+
+def _noise_work_module():
+    path = Path(__file__).parent.parent / "docs" / "noise_work.py"
+    spec = importlib.util.spec_from_file_location("noise_work", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_with_the_noise_what_is_left_of_each_rebound_error_is_the_noises_work():
+    """At the noise's floor: each collision's own rebound error (the part it does
+    not inherit) is the energy the sensor noise fed the model, its draws
+    times the model's velocity, and not the noise's impulse. What is left once
+    that work is taken out is the rendering's own error (0.0004 rms over seeds
+    1-8, ``python docs/noise_work.py``); the floor itself, the noise's projection
+    on the contact's velocity, is what any estimate of one contact's
+    dissipation from its own samples keeps."""
+    nw = _noise_work_module()
+    rows = []
+    for seed in (1, 2):
+        res = spacehil.run(
+            SCENARIOS / "soft_wall.toml",
+            "hifi",
+            truth=True,
+            seed=seed,
+            **{"robot.transport_delay_s": 0.022},
+        )
+        rows += nw.collision_errors(res)
+    a = np.array(rows)
+    assert len(a) >= 10, len(a)
+    own, work, impulse, floor = a.T
+    rms = lambda x: float(np.sqrt(np.mean(x**2)))  # noqa: E731
+    assert 0.5 < rms(own) / np.mean(floor) < 2.0, (rms(own), np.mean(floor))
+    assert np.corrcoef(own, work)[0, 1] > 0.85, np.corrcoef(own, work)
+    assert rms(own - work) < 0.5 * rms(own), (rms(own - work), rms(own))
+    assert abs(np.corrcoef(own, impulse)[0, 1]) < 0.6, np.corrcoef(own, impulse)
 
 
 def test_without_its_online_lag_estimate_a_wrong_delay_estimate_hurts():
