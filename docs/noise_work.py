@@ -68,7 +68,8 @@ def collision_errors(res, margin: int = 80) -> list[tuple[float, float, float, f
     mu = sc.target.mass_kg * sc.servicer.mass_kg / (sc.target.mass_kg + sc.servicer.mass_kg)
     log = res.log
     v0 = float(np.linalg.norm(sc.initial.relative_velocity_mps))
-    noise = _col(log, "mea_Fx_N") - sensor_lag(_col(log, "true_Fx_N"), sc.sensor.time_constant_s, dt)
+    lagged = sensor_lag(_col(log, "true_Fx_N"), sc.sensor.time_constant_s, dt)
+    noise = _col(log, "mea_Fx_N") - lagged
     v_des = _col(log, "des_vx_mps")
     rendered = _col(log, "comp_Fx_N") != 0.0
     out = []
