@@ -6,7 +6,8 @@ README's soft_wall cell at 22 ms: ``hifi`` against ``tdpn2port``, seeds
 robot.transport_delay_s=X)`` against its ground truth; printed: per seed the
 largest |CoV_n - CoV_n(truth)| over all the collisions each strategy reached
 (and how many), and over the first K collisions that both reached, then the
-medians and how often the first strategy is lower.
+medians and how often the first strategy is lower (over all each reached,
+as the fidelity issue scores a cell, and over the first K).
 """
 
 from __future__ import annotations
@@ -60,7 +61,8 @@ def main() -> None:
     med = [statistics.median(r[j] for r in rows) for j in range(4)]
     print(f"median: {a} {med[0]:.4f}, {b} {med[1]:.4f} (all each reached); first {args.first}: "
           f"{a} {med[2]:.4f}, {b} {med[3]:.4f}; {a} lower in "
-          f"{sum(r[2] < r[3] for r in rows)} of {len(rows)} (first {args.first})")  # fmt: skip
+          f"{sum(r[0] < r[1] for r in rows)} of {len(rows)} (all each reached), "
+          f"{sum(r[2] < r[3] for r in rows)} (first {args.first})")  # fmt: skip
 
 
 if __name__ == "__main__":
