@@ -33,8 +33,11 @@ and delay), so the force the dynamics gets belongs to an even older position.
    the surface, whatever the gate says; **before** (a face's first contact),
    the rise the gate did not let through is given back as its impulse when
    the gate opens, including the part below the noise floor (the triangle of
-   a straight rise), and until the identifier's first update the stiffness is
-   the one that rise shows (the prior, a datasheet value, can be far off).
+   a straight rise). The stiffness is the identifier's latest update, but in
+   the run's first contact, which the identifier (started from the prior, a
+   datasheet value that can be far off) takes whole to converge, it is that
+   contact's own least-squares slope of force over position, from its rise
+   on.
 
 The moment gets ``r x dF`` (Eq. 14) with ``r`` the model's contact point.
 Out of contact the wrench is zero (gated, as every strategy but ``none``).
@@ -106,7 +109,10 @@ STATE = (
     i8("hifi_known", 2, "flag", "1 once a face's surface was estimated"),
     i8("hifi_face", (), "code", "the face of the current contact window (-1: none)"),
     f8("hifi_L", (), "s", "robot's total lag estimate tau_d + tau_s (identified in free flight)"),
-    f8("hifi_k", (), "N/m", "stiffness in use: identified, or the first rise's (nan: the prior)"),
+    f8("hifi_k", (), "N/m", "stiffness in use: identified or the first contact's (nan: prior)"),
+    i8("hifi_first", (), "flag", "1 until the run's first contact has ended"),
+    f8("hifi_ls", 22, "-", "first contact: sums n, p, F, p p^T, F p^T of its samples (p from p0)"),
+    f8("hifi_ls_p0", 3, "m", "first contact: the position its sums are taken from"),
 )
 
 
@@ -205,6 +211,86 @@ def _rise_fit(m, d, n0, n1, n2):
 
 
 @kernel
+def _ls_add(d, r):
+    """Add ring sample ``r`` (force ``id_buf[r, 0:3]``, position ``[r, 3:6]``) to the sums."""
+    b = d.id_buf
+    s = d.hifi_ls
+    p0 = d.hifi_ls_p0
+    q0, q1, q2 = b[r, 3] - p0[0], b[r, 4] - p0[1], b[r, 5] - p0[2]
+    f0, f1, f2 = b[r, 0], b[r, 1], b[r, 2]
+    s[0] += 1.0
+    s[1] += q0
+    s[2] += q1
+    s[3] += q2
+    s[4] += f0
+    s[5] += f1
+    s[6] += f2
+    s[7] += q0 * q0
+    s[8] += q0 * q1
+    s[9] += q0 * q2
+    s[10] += q1 * q1
+    s[11] += q1 * q2
+    s[12] += q2 * q2
+    s[13] += f0 * q0
+    s[14] += f0 * q1
+    s[15] += f0 * q2
+    s[16] += f1 * q0
+    s[17] += f1 * q1
+    s[18] += f1 * q2
+    s[19] += f2 * q0
+    s[20] += f2 * q1
+    s[21] += f2 * q2
+
+
+@kernel
+def _ls_stiffness(s, sigma):
+    """The first contact's stiffness so far: least-squares slope of force over position.
+
+    Both taken along the samples' mean force direction ``e`` (the force's own
+    noisy direction would bias both), from the sums of :func:`_ls_add`:
+    ``k = e^T C_Fp e / e^T C_pp e`` with ``C`` the samples' covariances. ``nan``
+    until the slope's standard error, ``sigma / sqrt(n e^T C_pp e)``, is under
+    a tenth of it.
+
+    Returns
+    -------
+    float
+        [N/m]
+    """
+    n = s[0]
+    if n < 5.0:
+        return math.nan
+    pm0, pm1, pm2 = s[1] / n, s[2] / n, s[3] / n
+    fm0, fm1, fm2 = s[4] / n, s[5] / n, s[6] / n
+    fm = (fm0 * fm0 + fm1 * fm1 + fm2 * fm2) ** 0.5
+    if not fm > 0.0:
+        return math.nan
+    e0, e1, e2 = fm0 / fm, fm1 / fm, fm2 / fm
+    c00 = s[7] / n - pm0 * pm0
+    c01 = s[8] / n - pm0 * pm1
+    c02 = s[9] / n - pm0 * pm2
+    c11 = s[10] / n - pm1 * pm1
+    c12 = s[11] / n - pm1 * pm2
+    c22 = s[12] / n - pm2 * pm2
+    cpp = (e0 * e0 * c00 + e1 * e1 * c11 + e2 * e2 * c22
+           + 2.0 * (e0 * e1 * c01 + e0 * e2 * c02 + e1 * e2 * c12))  # fmt: skip
+    if not cpp > 0.0:
+        return math.nan
+    cfp = 0.0
+    for a in range(3):
+        ea = e0 if a == 0 else (e1 if a == 1 else e2)
+        fa = fm0 if a == 0 else (fm1 if a == 1 else fm2)
+        for j in range(3):
+            ej = e0 if j == 0 else (e1 if j == 1 else e2)
+            pj = pm0 if j == 0 else (pm1 if j == 1 else pm2)
+            cfp += ea * ej * (s[13 + 3 * a + j] / n - fa * pj)
+    k = cfp / cpp
+    if not sigma / (n * cpp) ** 0.5 < 0.1 * k:
+        return math.nan
+    return k
+
+
+@kernel
 def _face_of(d, n0, n1, n2):
     """The index of the known face with this normal, else a free slot (-1: none left)."""
     free = -1
@@ -226,12 +312,38 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
     # prior, a datasheet value, can be far off the contact at hand)
     if d.id_updated != 0:
         d.hifi_k = d.id_X[0]
-    k = d.hifi_k if d.hifi_k == d.hifi_k else d.id_X[0]
-    if not k > 0.0:
-        k = 0.0
     w = d.w_valid
     h = d.id_head
     b = d.id_buf
+    # the run's first contact: the identifier starts from the prior and takes the
+    # whole contact to converge; the contact's own force-over-position slope,
+    # from its first samples on (the rise the gate did not let through too), is
+    # the better stiffness until the contact ends
+    if d.hifi_first != 0:
+        if in_contact:
+            if started:
+                for j in range(22):
+                    d.hifi_ls[j] = 0.0
+                for j in range(3):
+                    d.hifi_ls_p0[j] = b[h, 3 + j]
+                n_ring = m.id_len
+                for j in range(1, n_ring):  # the rise before the gate: back while above the floor
+                    r = h - j
+                    if r < 0:
+                        r += n_ring
+                    if not (b[r, 0] ** 2 + b[r, 1] ** 2 + b[r, 2] ** 2) ** 0.5 > m.hifi_noise_floor:
+                        break
+                    _ls_add(d, r)
+            _ls_add(d, h)
+            k_ls = _ls_stiffness(d.hifi_ls, 0.25 * m.hifi_noise_floor)
+            k0 = m.id_X0[0]
+            if 0.1 * k0 < k_ls < 10.0 * k0:
+                d.hifi_k = k_ls
+        elif d.hifi_ls[0] > 0.0:
+            d.hifi_first = 0  # it has ended: the identifier's updates from now on
+    k = d.hifi_k if d.hifi_k == d.hifi_k else d.id_X[0]
+    if not k > 0.0:
+        k = 0.0
     pr = (b[h, 3], b[h, 4], b[h, 5])  # measured kinematics as the sensor saw them
     vr = (b[h, 6], b[h, 7], b[h, 8])
     fn = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) ** 0.5
@@ -304,8 +416,8 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
             imp, k_rise = _rise_fit(m, d, n0, n1, n2)
             dF += imp / m.dt
             k0 = m.id_X0[0]
-            if d.id_updates == 0 and 0.1 * k0 < k_rise < 10.0 * k0:  # nothing identified yet
-                d.hifi_k = k_rise
+            if d.id_updates == 0 and 0.1 * k0 < k_rise < 10.0 * k0 and d.hifi_first == 0:
+                d.hifi_k = k_rise  # nothing identified yet (and not the run's first contact)
         d.w_lead[0] += dF * n0
         d.w_lead[1] += dF * n1
         d.w_lead[2] += dF * n2
@@ -359,5 +471,6 @@ STRATEGY = Strategy(
         "hifi_face": -1,
         "hifi_L": p["hifi_tau_d"] + p["hifi_tau_s"],
         "hifi_k": float("nan"),
+        "hifi_first": 1,
     },
 )
