@@ -82,6 +82,21 @@ def test_without_noise_hifi_renders_the_soft_wall_within_five_hundredths_of_a_pe
     assert err <= 0.0005, f"{delay * 1e3:g} ms: max |dCoV| {err:.5f}"
 
 
+def test_the_run_s_first_contact_uses_its_own_stiffness_on_a_wall_four_times_the_prior():
+    """On the 200 N/mm wall the identifier, started from the 50 N/mm prior, needs
+    the whole first contact to converge, and the rise before the gate is too
+    short for a slope: with the prior the first collision rebounded 1.4 % too
+    slowly at 22 ms (noise off), and every later one inherited it. With the
+    contact's own least-squares slope of force over position it is within
+    0.25 %; the test would fail by a factor of 6 without it."""
+    err, res = max_cov_error(
+        "stiff_wall", **{"robot.transport_delay_s": 0.022, "sensor.noise_force_N": 0.0}
+    )
+    assert err <= 0.0025, f"max |dCoV| {err:.4f}"
+    first = res.summary["comparison"][0]
+    assert abs(first["cov"] - first["truth_cov"]) <= 0.001, first
+
+
 def _noise_work_module():
     path = Path(__file__).parent.parent / "docs" / "noise_work.py"
     spec = importlib.util.spec_from_file_location("noise_work", path)
