@@ -97,6 +97,21 @@ def test_the_run_s_first_contact_uses_its_own_stiffness_on_a_wall_four_times_the
     assert abs(first["cov"] - first["truth_cov"]) <= 0.001, first
 
 
+def test_in_contact_the_predicted_contact_beats_the_second_order_lead_at_a_50_ms_lag():
+    """At 42 ms (50 ms of lag with the servo) a 200 N/mm contact turns through
+    1.3 rad while the command is on its way; the second-order lead misses the
+    contact's jerk and the rendering gains energy every collision. The model's
+    own contact, predicted ahead in contact from the force rendered now, halves
+    the error (noise off); with the prediction switched off the test shows
+    what it is worth."""
+    updates = {"robot.transport_delay_s": 0.042, "sensor.noise_force_N": 0.0}
+    err, _ = max_cov_error("stiff_wall", **updates)
+    off = {**updates, "compensation.hifi.contact_prediction": False}
+    lead, _ = max_cov_error("stiff_wall", **off)
+    assert err <= 0.0075, f"max |dCoV| {err:.4f}"
+    assert lead > 1.5 * err, (lead, err)
+
+
 def _noise_work_module():
     path = Path(__file__).parent.parent / "docs" / "noise_work.py"
     spec = importlib.util.spec_from_file_location("noise_work", path)

@@ -14,6 +14,12 @@ and delay), so the force the dynamics gets belongs to an even older position.
    ``tau_d + tau_s`` on the model's relative pose (``cmd_lead_s``) and a shift
    by the model's own relative acceleration ``a`` (``cmd_dp``).
    ``tau_d``, ``tau_s``: this strategy's estimates (config), never the rig's.
+   In contact (the gate on) the second-order term misses the contact's jerk
+   (by ``L^3 j / 6`` over the lag ``L``), so there, along the face, the
+   command is the model's own contact predicted ``tau_d + tau_m`` ahead:
+   from the penetration the force rendered now says (no surface estimate),
+   with the identified ``k_hat``, ``c_hat`` and the two satellites' mobility
+   at the tool tip (``contact_prediction``).
 2. **Force side: the measured force, corrected by the contact model to the
    virtual state** (a Smith predictor on the force). The sensor measured the
    contact at the robot's position as the sensor's lag and delay saw it,
@@ -49,6 +55,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from pydantic import Field
 
 from ..._jit import kernel
@@ -88,6 +95,11 @@ class HifiConfig(SectionModel):
     window_margin_m: NonNegFloat = Field(
         0.0002, description="the force is rendered from this far before a known surface on"
     )
+    contact_prediction: bool = Field(
+        True,
+        description="in contact, command along the face the model's contact predicted ahead "
+        "from the force rendered now (else the second-order lead throughout)",
+    )
 
 
 PARAMS = (
@@ -100,6 +112,8 @@ PARAMS = (
     f8("hifi_s_force", (), "N", "least normal force of a surface sample"),
     f8("hifi_noise_floor", (), "N", "a force above it counts as the contact's rise"),
     f8("hifi_adapt", (), "-", "per-tick gain of the online lag estimate (T / time constant)"),
+    i8("hifi_predict", (), "flag", "1: in contact, command the model's contact predicted ahead"),
+    f8("hifi_W", (3, 3), "1/kg", "the model's mobility at the tool tip at t = 0, sensor frame"),
 )
 STATE = (
     f8("hifi_v_prev", 3, "m/s", "the model's port velocity of the last tick"),
@@ -116,6 +130,35 @@ STATE = (
 )
 
 
+def _tip_mobility(sc) -> np.ndarray:
+    """The two satellites' mobility at the tool tip, at t = 0, in the sensor frame.
+
+    ``W = (1/m_t + 1/m_s) 1 + [r_t]^T I_t^-1 [r_t] + [r_s]^T I_s^-1 [r_s]``
+    (``[r]`` the cross-product matrix of the tip's offset from each centre of
+    mass): a force ``F`` at the tip changes the tip's relative acceleration by
+    ``W F``, so ``n^T W n`` is one over the effective mass along ``n``. The
+    controller's own satellites (its dynamics model), not the rig.
+    """
+    from ...controller.records import initial_bodies
+    from ...dynamics import SERVICER, TARGET
+    from ...math3d import quat_to_mat, rpy_to_mat
+
+    bodies = initial_bodies(sc)
+    q2m = getattr(quat_to_mat, "py_func", quat_to_mat)
+    R_tc_S = rpy_to_mat(*np.radians(sc.target.sensor_rpy_deg))  # the target is at rest at t = 0
+    p_tip = np.asarray(sc.target.sensor_position_m, dtype=np.float64) + R_tc_S @ np.asarray(
+        sc.initial.tool_position_m, dtype=np.float64
+    )
+    W = (1.0 / sc.target.mass_kg + 1.0 / sc.servicer.mass_kg) * np.eye(3)
+    for body, cfg in ((TARGET, sc.target), (SERVICER, sc.servicer)):
+        R = np.array(q2m(tuple(bodies[body, 6:10]))).reshape(3, 3)
+        I_inv = R @ np.linalg.inv(cfg.inertia) @ R.T
+        r = p_tip - bodies[body, 0:3]
+        X = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+        W += X.T @ I_inv @ X
+    return R_tc_S.T @ W @ R_tc_S
+
+
 def _build(sc, cfg: HifiConfig) -> dict:
     td, ts = cfg.robot_delay_s, cfg.servo_time_constant_s
     tm = cfg.sensor_lag_s
@@ -130,6 +173,8 @@ def _build(sc, cfg: HifiConfig) -> dict:
         hifi_s_gain=0.05,
         hifi_s_force=10.0,
         hifi_noise_floor=4.0 * max(sc.sensor.noise_force_N, 0.05),
+        hifi_predict=1 if cfg.contact_prediction else 0,
+        hifi_W=_tip_mobility(sc),
         hifi_adapt=(
             sc.sample_time_s / cfg.lag_adaptation_time_s if cfg.lag_adaptation_time_s > 0 else 0.0
         ),
@@ -291,6 +336,37 @@ def _ls_stiffness(s, sigma):
 
 
 @kernel
+def _predict_along(k, c, inv_me, pen, vn, H, dt, ts):
+    """The command along a face: ``p(H) + tau_s p'(H)`` of the model's own contact.
+
+    The penetration ``p`` (``pen``: the one the force rendered now says, so no
+    surface estimate enters) and its rate integrated ``H`` ahead with the
+    unilateral linear contact ``F = max(0, k p + c p')`` on the effective mass
+    (``m_e p'' = -F``; free flight once it has left), by semi-implicit Euler in
+    steps of ``dt``. With ``tau_s`` the servo lag inverted, the robot
+    (``tau_d`` late, ``tau_s`` lagged) then stands where the model will be
+    ``H - tau_d`` from now.
+
+    Returns
+    -------
+    float
+        [m], in the face's penetration coordinate.
+    """
+    p = pen
+    v = vn
+    t = 0.0
+    a = 0.0
+    while t < H - 1e-12:
+        h = dt if H - t > dt else H - t
+        f = k * p + c * v if p > 0.0 else 0.0
+        a = -(f if f > 0.0 else 0.0) * inv_me
+        v += a * h
+        p += v * h
+        t += h
+    return p + ts * v
+
+
+@kernel
 def _face_of(d, n0, n1, n2):
     """The index of the known face with this normal, else a free slot (-1: none left)."""
     free = -1
@@ -387,12 +463,16 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
                 if pv > best:
                     best = pv
                     f = g
+    pf = -1  # the known face of the window, whose normal the command's prediction takes
+    pn0 = pn1 = pn2 = 0.0
     if f >= 0 and d.hifi_known[f] != 0:
         nn = d.hifi_n[f]
         q = (nn[0] * nn[0] + nn[1] * nn[1] + nn[2] * nn[2]) ** 0.5
         n0, n1, n2 = nn[0] / q, nn[1] / q, nn[2] / q
         s = d.hifi_s[f]
         fv, pen_v = _model_force(k, c, p_des, v_des, n0, n1, n2, s)
+        pf = f
+        pn0, pn1, pn2 = n0, n1, n2
         fr, pen_r = _model_force(k, c, pr, vr, n0, n1, n2, s)
         window = in_contact or pen_v > -m.hifi_margin or pen_r > -m.hifi_margin
         if window:
@@ -450,6 +530,29 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
         d.cmd_dp[j] = gain * a
         d.hifi_v_prev[j] = v_des[j]
     d.cmd_lead_s = d.hifi_L + m.hifi_tau_m
+    if m.hifi_predict != 0 and k > 0.0 and in_contact and fn > 0.0:
+        # in contact, the model's own contact predicted ahead along the face, in
+        # place of the second-order lead (which misses the contact's jerk); it
+        # starts from the force rendered now, not from the surface's estimate
+        if pf < 0:
+            pn0, pn1, pn2 = w[0] / fn, w[1] / fn, w[2] / fn
+        F0 = d.w_comp[0] * pn0 + d.w_comp[1] * pn1 + d.w_comp[2] * pn2
+        if F0 > 0.0:
+            vn = v_des[0] * pn0 + v_des[1] * pn1 + v_des[2] * pn2
+            H = td + m.hifi_tau_m
+            W = m.hifi_W
+            inv_me = 0.0  # one over the effective mass along the face
+            for r in range(3):
+                nr = pn0 if r == 0 else (pn1 if r == 1 else pn2)
+                inv_me += nr * (W[r, 0] * pn0 + W[r, 1] * pn1 + W[r, 2] * pn2)
+            cc = c if c > 0.0 else 0.0
+            p0 = (F0 - cc * vn) / k  # the penetration the rendered force says
+            u = _predict_along(k, cc, inv_me, p0, vn, H, m.dt, ts)
+            an = d.cmd_dp[0] * pn0 + d.cmd_dp[1] * pn1 + d.cmd_dp[2] * pn2
+            dn = u - (p0 + (H + ts) * vn) - an
+            d.cmd_dp[0] += dn * pn0
+            d.cmd_dp[1] += dn * pn1
+            d.cmd_dp[2] += dn * pn2
     log[i, C_HIFI_LAG] = d.hifi_L
     log[i, C_HIFI_DF] = dF
 
