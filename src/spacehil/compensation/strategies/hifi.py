@@ -69,6 +69,9 @@ __all__ = ["HifiConfig", "STRATEGY", "CODE", "step"]
 
 CODE = 12
 
+#: The longest horizon the in-contact prediction integrates [s] (200 steps at 1 kHz).
+_PREDICT_MAX_S = 0.2
+
 
 class HifiConfig(SectionModel):
     """Section ``[compensation.hifi]``: the strategy's estimates of the rig."""
@@ -540,6 +543,8 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
         if F0 > 0.0:
             vn = v_des[0] * pn0 + v_des[1] * pn1 + v_des[2] * pn2
             H = td + m.hifi_tau_m
+            if H > _PREDICT_MAX_S:  # a lag estimate run away (a stalled rig) must not
+                H = _PREDICT_MAX_S  # cost the tick its deadline
             W = m.hifi_W
             inv_me = 0.0  # one over the effective mass along the face
             for r in range(3):
