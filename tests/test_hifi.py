@@ -87,8 +87,9 @@ def test_the_run_s_first_contact_uses_its_own_stiffness_on_a_wall_four_times_the
     the whole first contact to converge, and the rise before the gate is too
     short for a slope: with the prior the first collision rebounded 1.4 % too
     slowly at 22 ms (noise off), and every later one inherited it. With the
-    contact's own least-squares slope of force over position it is within
-    0.25 %; the test would fail by a factor of 6 without it."""
+    contact's own least-squares slope of force over position the first
+    collision is within 0.1 % (the prior's 1.4 % fails that 14 times over)
+    and the run within 0.25 %."""
     err, res = max_cov_error(
         "stiff_wall", **{"robot.transport_delay_s": 0.022, "sensor.noise_force_N": 0.0}
     )
