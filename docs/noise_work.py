@@ -27,12 +27,12 @@ contact's dissipation from that contact's samples is left with.
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
 import numpy as np
 
 import spacehil
+from spacehil.discretize import foh_lag_coefficients
 from spacehil.logcols import BUILTIN_COLUMNS
 
 _NAMES = [c.name for c in BUILTIN_COLUMNS]
@@ -44,10 +44,7 @@ def _col(log: np.ndarray, name: str) -> np.ndarray:
 
 def sensor_lag(x: np.ndarray, tau: float, dt: float) -> np.ndarray:
     """The sensor's first-order-hold lag of ``x`` (``spacehil.facility.sensor``, step 2)."""
-    if tau <= 0.0:
-        return x.copy()
-    a = math.exp(-dt / tau)
-    c1 = 1.0 - (1.0 - a) * tau / dt
+    a, c1 = foh_lag_coefficients(tau, dt)
     y = np.empty_like(x)
     y[0] = x[0]
     for k in range(1, len(x)):

@@ -127,7 +127,7 @@ STATE = (
     i8("hifi_face", (), "code", "the face of the current contact window (-1: none)"),
     f8("hifi_L", (), "s", "robot's total lag estimate tau_d + tau_s (identified in free flight)"),
     f8("hifi_k", (), "N/m", "stiffness in use: identified or the first contact's (nan: prior)"),
-    i8("hifi_first", (), "flag", "1 until the run's first contact has ended"),
+    i8("hifi_first", (), "flag", "1 until a contact has ended with the identifier updated"),
     f8("hifi_ls", 22, "-", "first contact: sums n, p, F, p p^T, F p^T of its samples (p from p0)"),
     f8("hifi_ls_p0", 3, "m", "first contact: the position its sums are taken from"),
 )
@@ -201,21 +201,18 @@ def _rise_fit(m, d, n0, n1, n2):
     The samples along ``n`` before this tick, back while they stay above
     ``noise_floor`` (at most the ring's length), give
 
-    * the impulse of the rise: their sum, plus the part below the floor,
-      where the noise hides the force: the triangle of a straight rise from
-      zero, ``F_a^2 / (2 dF/dt)``, with ``F_a`` the fitted force at the
-      earliest sample's start and ``dF/dt`` the least-squares slope of force
-      over time (at most ``F_a / 2`` times the samples' span: a slower rise
-      is a fit the noise has spoiled);
-    * the stiffness the rise shows: the least-squares slope of force over
-      the penetration (``nan`` with fewer than three samples).
+    the impulse of the rise: their sum, plus the part below the floor, where
+    the noise hides the force: the triangle of a straight rise from zero,
+    ``F_a^2 / (2 dF/dt)``, with ``F_a`` the fitted force at the earliest
+    sample's start and ``dF/dt`` the least-squares slope of force over time
+    (at most ``F_a / 2`` times the samples' span: a slower rise is a fit the
+    noise has spoiled). (The stiffness the rise shows is in the first
+    contacts' own sums, :func:`_ls_add`.)
 
     Returns
     -------
-    imp : float
+    float
         [N s]
-    k : float
-        [N/m]
     """
     b = d.id_buf
     n = m.id_len
@@ -223,7 +220,7 @@ def _rise_fit(m, d, n0, n1, n2):
     dt = m.dt
     imp = 0.0
     cnt = 0
-    st = sf = sp = stt = stf = spp = spf = 0.0
+    st = sf = stt = stf = 0.0
     for j in range(1, n):
         r = h - j
         if r < 0:
@@ -231,21 +228,15 @@ def _rise_fit(m, d, n0, n1, n2):
         f = b[r, 0] * n0 + b[r, 1] * n1 + b[r, 2] * n2
         if not f > m.hifi_noise_floor:
             break
-        p = b[r, 3] * n0 + b[r, 4] * n1 + b[r, 5] * n2
         t = -j * dt
         imp += f * dt
         cnt += 1
         st += t
         sf += f
-        sp += p
         stt += t * t
         stf += t * f
-        spp += p * p
-        spf += p * f
-    k = math.nan
     if cnt >= 3:
         vt = stt - st * st / cnt
-        vp = spp - sp * sp / cnt
         if vt > 0.0:
             rate = (stf - st * sf / cnt) / vt  # dF/dt
             if rate > 0.0:
@@ -253,9 +244,7 @@ def _rise_fit(m, d, n0, n1, n2):
                 f_a = sf / cnt + rate * (t_a - st / cnt)
                 if f_a > 0.0:  # a rise slower than the samples': a noisy fit
                     imp += min(f_a * f_a / (2.0 * rate), 0.5 * f_a * cnt * dt)
-        if vp > 0.0:
-            k = (spf - sp * sf / cnt) / vp
-    return imp, k
+    return imp
 
 
 @kernel
@@ -314,6 +303,9 @@ def _ls_stiffness(s, sigma):
     if not fm > 0.0:
         return math.nan
     e0, e1, e2 = fm0 / fm, fm1 / fm, fm2 / fm
+    e = (e0, e1, e2)
+    pm = (pm0, pm1, pm2)
+    fmv = (fm0, fm1, fm2)
     c00 = s[7] / n - pm0 * pm0
     c01 = s[8] / n - pm0 * pm1
     c02 = s[9] / n - pm0 * pm2
@@ -326,12 +318,8 @@ def _ls_stiffness(s, sigma):
         return math.nan
     cfp = 0.0
     for a in range(3):
-        ea = e0 if a == 0 else (e1 if a == 1 else e2)
-        fa = fm0 if a == 0 else (fm1 if a == 1 else fm2)
         for j in range(3):
-            ej = e0 if j == 0 else (e1 if j == 1 else e2)
-            pj = pm0 if j == 0 else (pm1 if j == 1 else pm2)
-            cfp += ea * ej * (s[13 + 3 * a + j] / n - fa * pj)
+            cfp += e[a] * e[j] * (s[13 + 3 * a + j] / n - fmv[a] * pm[j])
     k = cfp / cpp
     if not sigma / (n * cpp) ** 0.5 < 0.1 * k:
         return math.nan
@@ -394,10 +382,11 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
     w = d.w_valid
     h = d.id_head
     b = d.id_buf
-    # the run's first contact: the identifier starts from the prior and takes the
-    # whole contact to converge; the contact's own force-over-position slope,
-    # from its first samples on (the rise the gate did not let through too), is
-    # the better stiffness until the contact ends
+    # the run's first contact (each contact until one has ended with the identifier
+    # updated): the identifier starts from the prior and takes the whole contact to
+    # converge; the contact's own force-over-position slope, from its first
+    # samples on (the rise the gate did not let through too), is the better
+    # stiffness until the contact ends
     if d.hifi_first != 0:
         if in_contact:
             if started:
@@ -418,8 +407,8 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
             k0 = m.id_X0[0]
             if 0.1 * k0 < k_ls < 10.0 * k0:
                 d.hifi_k = k_ls
-        elif d.hifi_ls[0] > 0.0:
-            d.hifi_first = 0  # it has ended: the identifier's updates from now on
+        elif d.hifi_ls[0] > 0.0 and d.id_updates > 0:
+            d.hifi_first = 0  # it has ended, identified: the identifier's updates from now on
     k = d.hifi_k if d.hifi_k == d.hifi_k else d.id_X[0]
     if not k > 0.0:
         k = 0.0
@@ -496,11 +485,7 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
         dv = (v_des[0] - vr[0]) * n0 + (v_des[1] - vr[1]) * n1 + (v_des[2] - vr[2]) * n2
         dF = k * dx + c * dv
         if started:  # the impulse of the rise the gate did not let through, given now
-            imp, k_rise = _rise_fit(m, d, n0, n1, n2)
-            dF += imp / m.dt
-            k0 = m.id_X0[0]
-            if d.id_updates == 0 and 0.1 * k0 < k_rise < 10.0 * k0 and d.hifi_first == 0:
-                d.hifi_k = k_rise  # nothing identified yet (and not the run's first contact)
+            dF += _rise_fit(m, d, n0, n1, n2) / m.dt
         d.w_lead[0] += dF * n0
         d.w_lead[1] += dF * n1
         d.w_lead[2] += dF * n2
@@ -546,10 +531,10 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
             if H > _PREDICT_MAX_S:  # a lag estimate run away (a stalled rig) must not
                 H = _PREDICT_MAX_S  # cost the tick its deadline
             W = m.hifi_W
+            pn = (pn0, pn1, pn2)
             inv_me = 0.0  # one over the effective mass along the face
             for r in range(3):
-                nr = pn0 if r == 0 else (pn1 if r == 1 else pn2)
-                inv_me += nr * (W[r, 0] * pn0 + W[r, 1] * pn1 + W[r, 2] * pn2)
+                inv_me += pn[r] * (W[r, 0] * pn0 + W[r, 1] * pn1 + W[r, 2] * pn2)
             cc = c if c > 0.0 else 0.0
             p0 = (F0 - cc * vn) / k  # the penetration the rendered force says
             u = _predict_along(k, cc, inv_me, p0, vn, H, m.dt, ts)
