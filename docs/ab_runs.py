@@ -9,7 +9,7 @@ Each repetition runs every tree once, in its own process, with its own
 numba cache (``/tmp/ab_runs_cache_<name>``; the first repetition of a tree
 may compile). ``--what offline``: the median ticks/s of 15 logged 20 s runs
 of the bench's scenario (:func:`spacehil.bench.offline.bench_offline`, after
-its warm-ups). ``--what batch``: scenario-ticks/s of three batches of 1,000
+its warm-ups; ``--strategy``, default ``paper``). ``--what batch``: scenario-ticks/s of three batches of 1,000
 runs of 20 s (:func:`spacehil.bench.offline.bench_batch`, after a batch of
 100). Alternating the trees within one hour cancels most of this VM's drift
 from hour to hour, which moves either figure by 10-15 %; compare within one
@@ -27,7 +27,7 @@ import sys
 CHILD = {
     "offline": (
         "import json; from spacehil.bench.offline import bench_offline; "
-        "r = bench_offline(runs=15); "
+        "r = bench_offline(runs=15, strategy={strategy!r}); "
         "print(json.dumps([r['offline_ticks_per_s']]))"
     ),
     "batch": (
@@ -42,6 +42,7 @@ def main() -> int:
     ap.add_argument("--tree", action="append", required=True, help="NAME=PATH of a src folder")
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--what", choices=sorted(CHILD), default="offline")
+    ap.add_argument("--strategy", default="paper", help="the runs' strategy (--what offline)")
     a = ap.parse_args()
     trees = [t.split("=", 1) for t in a.tree]
     out: dict[str, list[float]] = {name: [] for name, _ in trees}
@@ -53,7 +54,7 @@ def main() -> int:
                 "NUMBA_CACHE_DIR": f"/tmp/ab_runs_cache_{name}",
             }
             r = subprocess.run(
-                [sys.executable, "-c", CHILD[a.what]],
+                [sys.executable, "-c", CHILD[a.what].format(strategy=a.strategy)],
                 env=env,
                 capture_output=True,
                 text=True,
