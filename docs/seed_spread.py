@@ -1,8 +1,9 @@
 """One strategy's fidelity cells over noise seeds, optionally against a variant of it.
 
-Run from the repository root, e.g. ``python docs/seed_spread.py --seeds 12
---ab compensation.hifi.point_contact=false`` (the figures of
-``docs/design.md``, "hifi", item 14). A cell of the README's fidelity tables
+Run from the repository root, e.g. ``python docs/seed_spread.py --seeds 12``
+(the README's seed medians), or ``--ab
+compensation.hifi.contact_prediction=false`` to set a variant beside each
+seed. A cell of the README's fidelity tables
 is one draw of the sensor's noise (each scenario's own ``seed``); this prints,
 per scenario and delay, the median and the mean of ``max_abs_cov_error`` over
 seeds 1..N, each cell run as :func:`fidelity_table.cell` runs it. With

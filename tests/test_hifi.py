@@ -150,67 +150,6 @@ def test_with_the_noise_what_is_left_of_each_rebound_error_is_the_noises_work():
     assert abs(np.corrcoef(own, impulse)[0, 1]) < 0.6, np.corrcoef(own, impulse)
 
 
-def test_the_point_contact_force_is_the_weighted_least_squares_estimate_from_six_channels():
-    """``_point_contact_force`` against numpy's least squares of the stacked system
-    ``[1; [r]x] F = [z_F; z_M]`` weighted by the channels' noise, and exact for a
-    consistent wrench (the moment of a force at ``r``)."""
-    from spacehil.compensation.strategies.hifi import _point_contact_force
-
-    rng = np.random.default_rng(7)
-    sF, sM = 0.5, 0.05
-    for _ in range(20):
-        r = rng.normal(0.0, 0.2, 3)
-        z = rng.normal(0.0, 30.0, 6)
-        X = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
-        A = np.vstack([np.eye(3) / sF, X / sM])
-        ref = np.linalg.lstsq(A, np.concatenate([z[:3] / sF, z[3:] / sM]), rcond=None)[0]
-        got = np.array(_point_contact_force(tuple(z), tuple(r), sF**-2, sM**-2))
-        np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-10)
-        F = z[:3]
-        exact = np.array(_point_contact_force(tuple(F) + tuple(np.cross(r, F)), tuple(r),
-                                              sF**-2, sM**-2))  # fmt: skip
-        np.testing.assert_allclose(exact, F, rtol=1e-12, atol=1e-10)
-
-
-def test_the_moment_channels_take_the_force_noise_across_the_tool_to_its_predicted_level():
-    """On the virtual wall the true force has no z component, so the rendered
-    ``F_z`` in contact is the estimate's noise alone: the force channel's 0.5 N
-    combined with the moment channels' (0.05 N m over the tip's arm ``r``),
-    ``1 / sqrt(1 / sigma_F^2 + (r_x^2 + r_y^2) / sigma_M^2)``, about 0.28 N here.
-    Without the fusion it is the force channel's own 0.5 N."""
-    res = spacehil.run(SCENARIOS / "virtual_wall.toml", "hifi", truth=False)
-    s = res.series
-    inside = (s["in_contact"] > 0) & (np.abs(s["mea_Fx_N"]) > 10.0)
-    assert inside.sum() > 1000, inside.sum()
-    rx, ry = s["act_x_m"][inside], s["act_y_m"][inside]
-    predicted = np.sqrt(np.mean(1.0 / (0.5**-2 + (rx**2 + ry**2) / 0.05**2)))
-    got = float(np.std(s["comp_Fz_N"][inside]))
-    assert abs(got / predicted - 1.0) < 0.1, (got, predicted)
-    raw = spacehil.run(
-        SCENARIOS / "virtual_wall.toml", "hifi", truth=False,
-        **{"compensation.hifi.point_contact": False},
-    )  # fmt: skip
-    inside = (raw.series["in_contact"] > 0) & (np.abs(raw.series["mea_Fx_N"]) > 10.0)
-    assert abs(float(np.std(raw.series["comp_Fz_N"][inside])) / 0.5 - 1.0) < 0.1
-
-
-def test_on_the_off_centre_impact_the_moment_channels_halve_the_error():
-    """After an off-centre impact the tool tip moves sideways as both bodies spin,
-    and the force noise across the face, acting 1.6 m from the servicer's centre
-    of mass, changes the rebound speed at first order. The moment channels take
-    that noise to about 0.3 N: seeds 1-12 at 4 ms, mean max |dCoV| 0.0079
-    against 0.0157 without them (``docs/design.md``, "hifi", item 14)."""
-    on, off = [], []
-    for seed in (1, 2, 3):
-        updates = {"seed": seed}
-        on.append(max_cov_error("offcentre_impact", **updates)[0])
-        off.append(max_cov_error(
-            "offcentre_impact", **updates, **{"compensation.hifi.point_contact": False}
-        )[0])  # fmt: skip
-    assert np.mean(on) < 0.6 * np.mean(off), (on, off)
-    assert max(on) < 0.012, on
-
-
 def test_without_its_online_lag_estimate_a_wrong_delay_estimate_hurts():
     """The online lag estimate is what makes it robust: frozen, a 42 ms rig with
     a 4 ms estimate renders far worse (the test above can fail)."""

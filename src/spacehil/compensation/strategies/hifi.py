@@ -45,19 +45,6 @@ and delay), so the force the dynamics gets belongs to an even older position.
    contact's own least-squares slope of force over position, from its rise
    on.
 
-4. **The measured force, from all six channels** (``point_contact``). The
-   tool touches with its tip, so the measured moment about the sensor
-   origin is ``r x F``, ``r`` the tip as the sensor saw it (the identifier's
-   replica of the measured kinematics), and it tells the force's components
-   across ``r`` with the moment channels' noise over ``|r|`` (0.05 N m at
-   0.15 m: 0.33 N, against 0.5 N on a force channel). The force is the
-   weighted least-squares estimate from both (:func:`_point_contact_force`,
-   weights from the sensor's datasheet noise), the moment that of a point
-   contact at the tip, ``r x F``; every step above takes this wrench for the
-   measured one. It assumes only where the force acts (friction included),
-   not the face; a bias on the moment channels (an untared sensor) becomes
-   a force across ``r`` of about ``|b_M| / |r|``.
-
 The moment gets ``r x dF`` (Eq. 14) with ``r`` the model's contact point.
 Out of contact the wrench is zero (gated, as every strategy but ``none``).
 It sees only the measured joints and wrench, its own state and its config
@@ -75,8 +62,7 @@ from ..._jit import kernel
 from ...fields import f8, i8
 from ...logcols import C_HIFI_DF, C_HIFI_LAG, STRATEGY_COLUMNS
 from ...schema import NonNegFloat, SectionModel
-from ..chain import compensated_wrench
-from ..identification import identify_step, projected_damping
+from ..chain import compensated_wrench, identification_block, measured_as_is
 from ..strategy import Strategy
 
 __all__ = ["HifiConfig", "STRATEGY", "CODE", "step"]
@@ -112,12 +98,6 @@ class HifiConfig(SectionModel):
     window_margin_m: NonNegFloat = Field(
         0.0002, description="the force is rendered from this far before a known surface on"
     )
-    point_contact: bool = Field(
-        True,
-        description="the tool touches with its tip: the force is estimated from all six "
-        "channels (the moment r x F tells its components across r), weighted by the "
-        "sensor's datasheet noise (sensor.noise_force_N, sensor.noise_moment_Nm)",
-    )
     contact_prediction: bool = Field(
         True,
         description="in contact, command along the face the model's contact predicted ahead "
@@ -137,8 +117,6 @@ PARAMS = (
     f8("hifi_adapt", (), "-", "per-tick gain of the online lag estimate (T / time constant)"),
     i8("hifi_predict", (), "flag", "1: in contact, command the model's contact predicted ahead"),
     f8("hifi_W", (3, 3), "1/kg", "the model's mobility at the tool tip at t = 0, sensor frame"),
-    f8("hifi_wF", (), "1/N^2", "weight of a force channel, 1 / sigma_F^2 (0: no fusion)"),
-    f8("hifi_wM", (), "1/(N m)^2", "weight of a moment channel, 1 / sigma_M^2"),
 )
 STATE = (
     f8("hifi_v_prev", 3, "m/s", "the model's port velocity of the last tick"),
@@ -200,8 +178,6 @@ def _build(sc, cfg: HifiConfig) -> dict:
         hifi_noise_floor=4.0 * max(sc.sensor.noise_force_N, 0.05),
         hifi_predict=1 if cfg.contact_prediction else 0,
         hifi_W=_tip_mobility(sc),
-        hifi_wF=(1.0 / max(sc.sensor.noise_force_N, 1e-3) ** 2) if cfg.point_contact else 0.0,
-        hifi_wM=1.0 / max(sc.sensor.noise_moment_Nm, 1e-4) ** 2,
         hifi_adapt=(
             sc.sample_time_s / cfg.lag_adaptation_time_s if cfg.lag_adaptation_time_s > 0 else 0.0
         ),
@@ -382,35 +358,6 @@ def _predict_along(k, c, inv_me, pen, vn, H, dt, ts):
 
 
 @kernel
-def _point_contact_force(w, r, a, b):
-    """The force of a point contact at ``r`` from all six channels of the wrench ``w``.
-
-    Weighted least squares of ``z_F = F + n_F``, ``z_M = r x F + n_M`` (channel
-    weights ``a = 1/sigma_F^2``, ``b = 1/sigma_M^2``): the normal matrix
-    ``(a + b|r|^2) 1 - b r r^T`` inverts in closed form, so
-    ``F = (a z_F + b z_M x r + b r (r . z_F)) / (a + b |r|^2)``. Along ``r``
-    it is the measured force; across it, the moment's estimate ``z_M x r / |r|^2``
-    blended by the weights.
-
-    Returns
-    -------
-    3-tuple
-        [N]
-    """
-    rr = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
-    al = a + b * rr
-    rz = r[0] * w[0] + r[1] * w[1] + r[2] * w[2]
-    c0 = w[4] * r[2] - w[5] * r[1]
-    c1 = w[5] * r[0] - w[3] * r[2]
-    c2 = w[3] * r[1] - w[4] * r[0]
-    return (
-        (a * w[0] + b * c0 + b * r[0] * rz) / al,
-        (a * w[1] + b * c1 + b * r[1] * rz) / al,
-        (a * w[2] + b * c2 + b * r[2] * rz) / al,
-    )
-
-
-@kernel
 def _face_of(d, n0, n1, n2):
     """The index of the known face with this normal, else a free slot (-1: none left)."""
     free = -1
@@ -426,27 +373,13 @@ def _face_of(d, n0, n1, n2):
 @kernel
 def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
     """Identification, the model-corrected force and the led command (module docstring)."""
-    wv = d.w_valid
-    if m.hifi_wF > 0.0:  # a point contact at the tool tip: the force from all six channels
-        # the tip as the sensor saw it: the identifier's replica of last tick, one tick on
-        hb = d.id_buf
-        h0 = d.id_head
-        r = (hb[h0, 3] + m.dt * hb[h0, 6], hb[h0, 4] + m.dt * hb[h0, 7],
-             hb[h0, 5] + m.dt * hb[h0, 8])  # fmt: skip
-        F_pc = _point_contact_force(wv, r, m.hifi_wF, m.hifi_wM)
-        M_pc = (r[1] * F_pc[2] - r[2] * F_pc[1], r[2] * F_pc[0] - r[0] * F_pc[2],
-                r[0] * F_pc[1] - r[1] * F_pc[0])  # fmt: skip
-        w = (F_pc[0], F_pc[1], F_pc[2], M_pc[0], M_pc[1], M_pc[2])
-    else:
-        w = (wv[0], wv[1], wv[2], wv[3], wv[4], wv[5])
-    for j in range(6):
-        d.w_lead[j] = w[j]
-    identify_step((w[0], w[1], w[2]), p_act, v_act, in_contact, started, m, d)
-    c = projected_damping(m, d)
+    measured_as_is(d)
+    c = identification_block(m, d, p_act, v_act, in_contact, started)
     # the stiffness: the identifier's latest update, else the first rise's (the
     # prior, a datasheet value, can be far off the contact at hand)
     if d.id_updated != 0:
         d.hifi_k = d.id_X[0]
+    w = d.w_valid
     h = d.id_head
     b = d.id_buf
     # the run's first contact (each contact until one has ended with the identifier
