@@ -202,11 +202,16 @@ def test_kinetic_energy_and_sensor_pose():
         ([[1, 0.5, 0], [0, 1, 0], [0, 0, 1]], "symmetric"),
         ([[1, 0, 0], [0, 1, 0], [0, 0, 5]], "triangle"),
         ([[1, 0], [0, 1]], "3x3"),
+        ([[1e308, 0, 0], [0, 3684, 0], [0, 0, 3684]], "triangle"),  # no overflow on the way
     ],
 )
 def test_check_inertia_rejects(I, reason):
-    with pytest.raises(ValueError, match=reason):
-        check_inertia(I, "servicer.inertia_kg_m2")
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a RuntimeWarning (overflow) fails the test
+        with pytest.raises(ValueError, match=reason):
+            check_inertia(I, "servicer.inertia_kg_m2")
 
 
 def test_torque_free_asymmetric_body_symplectic():

@@ -485,7 +485,8 @@ def check_inertia(I, name: str = "inertia") -> np.ndarray:
     scale_ = max(float(np.max(np.abs(A))), 1e-300)
     if np.max(np.abs(A - A.T)) > 1e-9 * scale_:
         raise ValueError(f"{name} must be symmetric, got {A.tolist()}")
-    eig = np.linalg.eigvalsh(0.5 * (A + A.T))
+    S = 0.5 * A + 0.5 * A.T  # not 0.5 (A + A^T): that overflows near the float64 limit
+    eig = np.linalg.eigvalsh(S)
     if eig[0] <= 0.0:
         raise ValueError(f"{name} must be positive definite, got eigenvalues {eig.tolist()} kg m^2")
     if eig[0] + eig[1] < eig[2] * (1.0 - 1e-9):
@@ -493,7 +494,7 @@ def check_inertia(I, name: str = "inertia") -> np.ndarray:
             f"{name} violates the triangle inequality of principal moments "
             f"(I1 + I2 >= I3), got {eig.tolist()} kg m^2"
         )
-    return 0.5 * (A + A.T)
+    return S
 
 
 def inertia_from_diagonal(d) -> np.ndarray:
