@@ -236,3 +236,16 @@ def test_console_script_exits_with_the_commands_code_and_its_output_flushed(
     )  # fmt: skip
     assert proc.returncode == code, proc.stderr
     assert text in _flat(getattr(proc, stream)), f"{stream}: {getattr(proc, stream)!r}"
+
+
+@pytest.mark.parametrize(
+    "command,text",
+    [(["run", "--help"], "after the end [s]"), (["compare", "--help"], "without [sweep]"),
+     (["soak", "--help"], "RSI cycle [ms]")],
+)  # fmt: skip
+def test_help_texts_keep_their_units(command, text):
+    """Help texts are plain text: a unit in brackets is not taken for rich markup
+    (``[s]`` is rich's strike-through tag and vanished from the help)."""
+    result = CliRunner().invoke(app, command, terminal_width=200)
+    assert result.exit_code == 0, result.output
+    assert text in " ".join(result.output.split()), result.output

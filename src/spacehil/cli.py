@@ -25,6 +25,8 @@ from .errors import ConfigError, RunFault
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
+    # help texts are plain text: units in brackets ("[s]") and "[sweep]" are not markup
+    rich_markup_mode=None,
     help="spacehil: hardware-in-the-loop simulation of space robotic contact.",
 )
 console = Console(width=None if sys.stdout.isatty() else 120)
