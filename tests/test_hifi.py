@@ -113,6 +113,28 @@ def test_in_contact_the_predicted_contact_beats_the_second_order_lead_at_a_50_ms
     assert lead > 1.5 * err, (lead, err)
 
 
+def test_the_first_contact_is_given_the_damping_the_identifier_did_not_have_yet():
+    """The identifier's damping starts at 0 and its first update comes about 40
+    ticks into the run's first contact. At 42 ms the robot, whose commands are
+    50 ms old, still moves at the speed of free flight then, and the correction
+    lacked its damping term ``c (v_des - v_r) . n``: the first collision
+    rebounded 0.105 % too slowly (noise off, linear wall), and every later one
+    inherited it. Owed and given back once the damping is known, the run is
+    within 0.05 %, and the first collision within 0.06 % of a run whose
+    identifier started from the wall's true damping (the oracle)."""
+    updates = {
+        "robot.transport_delay_s": 0.042, "sensor.noise_force_N": 0.0, "contact.p_max_m": 0.0
+    }  # fmt: skip
+    err, res = max_cov_error("virtual_wall", **updates)
+    _, oracle = max_cov_error(
+        "virtual_wall", **updates, **{"compensation.identification.initial_damping_Ns_per_m": 100.0}
+    )
+    first = [r.summary["comparison"][0]["cov"] - r.summary["comparison"][0]["truth_cov"]
+             for r in (res, oracle)]  # fmt: skip
+    assert err <= 0.0005, f"max |dCoV| {err:.5f}"
+    assert abs(first[0] - first[1]) <= 0.0006, first
+
+
 def _noise_work_module():
     path = Path(__file__).parent.parent / "docs" / "noise_work.py"
     spec = importlib.util.spec_from_file_location("noise_work", path)

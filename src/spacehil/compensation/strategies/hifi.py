@@ -43,7 +43,12 @@ and delay), so the force the dynamics gets belongs to an even older position.
    the run's first contact, which the identifier (started from the prior, a
    datasheet value that can be far off) takes whole to converge, it is that
    contact's own least-squares slope of force over position, from its rise
-   on.
+   on. Until the identifier has a damping at all (its default prior is 0, its
+   first update comes some 40 ticks into the run's first contact, while the
+   robot, a delay behind, still moves at the speed of free flight), the
+   correction's damping term ``c (v_des - v_r) . n`` is owed: its sum is
+   given back as an impulse on the first tick with a damping
+   (:func:`_damping_owed`).
 
 The moment gets ``r x dF`` (Eq. 14) with ``r`` the model's contact point.
 Out of contact the wrench is zero (gated, as every strategy but ``none``).
@@ -130,6 +135,7 @@ STATE = (
     i8("hifi_first", (), "flag", "1 until a contact has ended with the identifier updated"),
     f8("hifi_ls", 22, "-", "first contact: sums n, p, F, p p^T, F p^T of its samples (p from p0)"),
     f8("hifi_ls_p0", 3, "m", "first contact: the position its sums are taken from"),
+    f8("hifi_cdv", (), "m", "this contact's (v_des - v_r) . n T while no damping is identified"),
 )
 
 
@@ -358,6 +364,32 @@ def _predict_along(k, c, inv_me, pen, vn, H, dt, ts):
 
 
 @kernel
+def _damping_owed(d, c, v_des, v_r, n0, n1, n2, dt):
+    """The damping part of the correction, ``c (v_des - v_r) . n``, owed since the contact began.
+
+    Until the identifier has a damping (``c`` is 0: its prior, in the run's
+    first contact, for its first 40-odd ticks), the correction has no damping
+    term, and the model misses ``c (v_des - v_r) . n`` while the robot, whose
+    commands are a delay old, still moves at the speed of free flight. The
+    sum of ``(v_des - v_r) . n T`` is kept meanwhile, and on the first tick
+    with ``c > 0`` its impulse ``c sum`` is returned, as the rise's is when
+    the gate opens.
+
+    Returns
+    -------
+    float
+        The force to add this tick [N].
+    """
+    if c > 0.0:
+        owed = c * d.hifi_cdv / dt
+        d.hifi_cdv = 0.0
+        return owed
+    d.hifi_cdv += ((v_des[0] - v_r[0]) * n0 + (v_des[1] - v_r[1]) * n1
+                   + (v_des[2] - v_r[2]) * n2) * dt  # fmt: skip
+    return 0.0
+
+
+@kernel
 def _face_of(d, n0, n1, n2):
     """The index of the known face with this normal, else a free slot (-1: none left)."""
     free = -1
@@ -379,6 +411,8 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
     # prior, a datasheet value, can be far off the contact at hand)
     if d.id_updated != 0:
         d.hifi_k = d.id_X[0]
+    if started or not (in_contact or d.hifi_face >= 0):
+        d.hifi_cdv = 0.0
     w = d.w_valid
     h = d.id_head
     b = d.id_buf
@@ -469,6 +503,8 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
         window = in_contact or pen_v > -m.hifi_margin or pen_r > -m.hifi_margin
         if window:
             dF = fv - fr
+            if pen_v > 0.0 and pen_r > 0.0:
+                dF += _damping_owed(d, c, v_des, vr, n0, n1, n2, m.dt)
             for j in range(3):
                 d.w_lead[j] = w[j]
             d.w_lead[0] += dF * n0
@@ -479,11 +515,12 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
             d.w_lead[5] += p_des[0] * dF * n1 - p_des[1] * dF * n0
         else:
             d.hifi_face = -1
+            d.hifi_cdv = 0.0
     elif in_contact and fn > 0.0:  # the first contact: no surface yet, the offset-free form
         n0, n1, n2 = w[0] / fn, w[1] / fn, w[2] / fn
         dx = (p_des[0] - pr[0]) * n0 + (p_des[1] - pr[1]) * n1 + (p_des[2] - pr[2]) * n2
         dv = (v_des[0] - vr[0]) * n0 + (v_des[1] - vr[1]) * n1 + (v_des[2] - vr[2]) * n2
-        dF = k * dx + c * dv
+        dF = k * dx + c * dv + _damping_owed(d, c, v_des, vr, n0, n1, n2, m.dt)
         if started:  # the impulse of the rise the gate did not let through, given now
             dF += _rise_fit(m, d, n0, n1, n2) / m.dt
         d.w_lead[0] += dF * n0
