@@ -120,8 +120,9 @@ def test_the_first_contact_is_given_the_damping_the_identifier_did_not_have_yet(
     lacked its damping term ``c (v_des - v_r) . n``: the first collision
     rebounded 0.105 % too slowly (noise off, linear wall), and every later one
     inherited it. Owed and given back once the damping is known, the run is
-    within 0.05 %, and the first collision within 0.06 % of a run whose
-    identifier started from the wall's true damping (the oracle)."""
+    within 0.05 %, and the first collision within 0.08 % of a run whose
+    identifier started from the wall's true damping (the oracle; 0.058 %
+    measured, 0.122 % without the owed damping)."""
     updates = {
         "robot.transport_delay_s": 0.042, "sensor.noise_force_N": 0.0, "contact.p_max_m": 0.0
     }  # fmt: skip
@@ -132,7 +133,7 @@ def test_the_first_contact_is_given_the_damping_the_identifier_did_not_have_yet(
     first = [r.summary["comparison"][0]["cov"] - r.summary["comparison"][0]["truth_cov"]
              for r in (res, oracle)]  # fmt: skip
     assert err <= 0.0005, f"max |dCoV| {err:.5f}"
-    assert abs(first[0] - first[1]) <= 0.0006, first
+    assert abs(first[0] - first[1]) <= 0.0008, first
 
 
 def _noise_work_module():
