@@ -411,8 +411,6 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
     # prior, a datasheet value, can be far off the contact at hand)
     if d.id_updated != 0:
         d.hifi_k = d.id_X[0]
-    if started or not (in_contact or d.hifi_face >= 0):
-        d.hifi_cdv = 0.0
     w = d.w_valid
     h = d.id_head
     b = d.id_buf
@@ -515,7 +513,6 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
             d.w_lead[5] += p_des[0] * dF * n1 - p_des[1] * dF * n0
         else:
             d.hifi_face = -1
-            d.hifi_cdv = 0.0
     elif in_contact and fn > 0.0:  # the first contact: no surface yet, the offset-free form
         n0, n1, n2 = w[0] / fn, w[1] / fn, w[2] / fn
         dx = (p_des[0] - pr[0]) * n0 + (p_des[1] - pr[1]) * n1 + (p_des[2] - pr[2]) * n2
@@ -530,6 +527,8 @@ def step(m, d, p_act, v_act, p_des, v_des, in_contact, started, log, i):
         d.w_lead[4] += p_des[2] * dF * n0 - p_des[0] * dF * n2
         d.w_lead[5] += p_des[0] * dF * n1 - p_des[1] * dF * n0
     d.hifi_dF = dF
+    if not window:  # the damping owed belongs to one contact window
+        d.hifi_cdv = 0.0
     compensated_wrench(d, (0.0, 0.0, 0.0), p_des, window, m.comp_gate != 0)
     # the robot's total lag, identified in free flight: the measured tool runs
     # ahead of the model by the sensor lag when the lead is right; a residual
