@@ -90,6 +90,29 @@ def test_same_seed_same_run_other_seed_other_noise():
     assert not np.array_equal(a.series["mea_Fx_N"], c.series["mea_Fx_N"])
 
 
+def test_noise_channel_scale_switches_channels_off_and_keeps_the_others_draws():
+    """``sensor.noise_channel_scale`` multiplies each channel's draw: in free
+    flight (no contact force before ~0.5 s) a zero leaves that channel's
+    measurement exactly the true (zero) force, a one leaves the channel's draws
+    as the default run draws them (one stream for all six channels), and a
+    negative scale is refused naming the field."""
+    dur = {"duration_s": 0.3}
+    base = spacehil.run(SCENARIOS / "virtual_wall.toml", "hifi", **dur).series
+    scale = [1.0, 0.0, 0.0, 1.0, 0.0, 0.5]
+    part = spacehil.run(
+        SCENARIOS / "virtual_wall.toml", "hifi", **dur, **{"sensor.noise_channel_scale": scale}
+    ).series
+    names = [f"mea_F{a}_N" for a in "xyz"] + [f"mea_M{a}_Nm" for a in "xyz"]
+    assert np.all(base["true_Fx_N"] == 0.0)  # free flight throughout
+    for name, k in zip(names, scale, strict=True):
+        assert np.std(base[name]) > 0.0, name
+        np.testing.assert_allclose(part[name], k * base[name], rtol=1e-12, atol=1e-15)
+    with pytest.raises(ValueError, match="noise_channel_scale"):
+        load_scenario(SCENARIOS / "virtual_wall.toml").with_updates(
+            **{"sensor.noise_channel_scale": [1.0, -1.0, 1.0, 1.0, 1.0, 1.0]}
+        )
+
+
 def test_nan_from_the_sensor_is_held_counted_and_never_reaches_the_dynamics():
     sc = load_scenario(SCENARIOS / "virtual_wall.toml")
     sim = build_sim(sc)

@@ -264,6 +264,14 @@ class SensorConfig(_Model):
     transport_delay_s: NonNegFloat = 0.0
     noise_force_N: NonNegFloat = 0.5
     noise_moment_Nm: NonNegFloat = 0.05
+    noise_channel_scale: tuple[
+        NonNegFloat, NonNegFloat, NonNegFloat, NonNegFloat, NonNegFloat, NonNegFloat
+    ] = Field(
+        (1.0, 1.0, 1.0, 1.0, 1.0, 1.0),
+        description="multiplies each channel's noise draw (Fx Fy Fz Mx My Mz, sensor frame); "
+        "for experiments that switch some channels' noise off while everything set from "
+        "noise_force_N (the strategies' noise floors) stays as it is",
+    )
     bias_force_N: Vec3 = (0.0, 0.0, 0.0)
     bias_moment_Nm: Vec3 = (0.0, 0.0, 0.0)
     saturation_force_N: PosFloat = 2500.0

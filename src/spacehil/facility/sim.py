@@ -193,7 +193,8 @@ def build_facility(sc, geometry: dict):
         sensor_a=float(a),
         sensor_c1=float(c1),
         sensor_len=sensor_delay + 1,
-        sensor_sigma=np.array([s.noise_force_N] * 3 + [s.noise_moment_Nm] * 3),
+        sensor_sigma=np.array([s.noise_force_N] * 3 + [s.noise_moment_Nm] * 3)
+        * np.asarray(s.noise_channel_scale, dtype=np.float64),
         sensor_bias=np.array(list(s.bias_force_N) + list(s.bias_moment_Nm), dtype=np.float64),
         sensor_saturation=np.array([s.saturation_force_N] * 3 + [s.saturation_moment_Nm] * 3),
         sensor_quantum=np.array([s.quantization_force_N] * 3 + [s.quantization_moment_Nm] * 3),
