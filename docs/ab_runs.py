@@ -9,9 +9,10 @@ Each repetition runs every tree once, in its own process, with its own
 numba cache (``/tmp/ab_runs_cache_<name>``; the first repetition of a tree
 may compile). ``--what offline``: the median ticks/s of 15 logged 20 s runs
 of the bench's scenario (:func:`spacehil.bench.offline.bench_offline`, after
-its warm-ups; ``--strategy``, default ``paper``). ``--what batch``: scenario-ticks/s of three batches of 1,000
-runs of 20 s (:func:`spacehil.bench.offline.bench_batch`, after a batch of
-100). Alternating the trees within one hour cancels most of this VM's drift
+its warm-ups; ``--strategy``, default ``paper``). ``--what batch``:
+scenario-ticks/s of three batches of 1,000 runs of 20 s
+(:func:`spacehil.bench.offline.bench_batch`, after a batch of 100).
+Alternating the trees within one hour cancels most of this VM's drift
 from hour to hour, which moves either figure by 10-15 %; compare within one
 invocation only.
 """

@@ -69,9 +69,10 @@ def main() -> None:
             cell = {"seeds": list(seeds), "max_abs_cov_error": a}
             if variant:
                 b = [max_error(sc, args.strategy, s, delay, variant) for s in seeds]
+                lower = sum(x < y for x, y in zip(a, b, strict=True))
                 line += (f"  | {args.ab}: median {statistics.median(b):.4f}  mean "
                          f"{statistics.fmean(b):.4f}  as configured lower in "
-                         f"{sum(x < y for x, y in zip(a, b, strict=True))} of {len(a)}")  # fmt: skip
+                         f"{lower} of {len(a)}")  # fmt: skip
                 cell["variant"] = b
             print(line, flush=True)
             table.setdefault(sc, {})[f"{delay:g}"] = cell
