@@ -71,6 +71,21 @@ def test_paper_parameters_in_shipped_scenarios():
             "inside the gap",
         ),
         ({"contact": {"stiffness_N_per_m": float("nan")}}, "contact.stiffness_N_per_m", "finite"),
+        (
+            {"initial": {"tool_position_m": [-0.14, 0.0]}},
+            "initial.tool_position_m: expected 3 values, got [-0.14, 0.0]",
+            "",
+        ),
+        (
+            {"initial": {"relative_velocity_mps": [0.02, 0, 0, 0]}},
+            "initial.relative_velocity_mps: expected 3 values, got [0.02, 0, 0, 0]",
+            "",
+        ),
+        (
+            {"sensor": {"noise_channel_scale": [1, 1]}},
+            "sensor.noise_channel_scale: expected 6 values",
+            "",
+        ),
     ],
 )
 def test_bad_configs_name_the_field(data, field, reason):
@@ -79,6 +94,7 @@ def test_bad_configs_name_the_field(data, field, reason):
     msg = str(exc.value)
     assert field in msg, msg
     assert reason in msg, msg
+    assert len(msg.splitlines()) == 1, msg  # one problem, one line
 
 
 def test_bad_file_message_names_file_and_field(tmp_path):

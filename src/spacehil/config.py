@@ -530,8 +530,33 @@ def scenario_from_dict(data: dict, source: str = "") -> Scenario:
         return Scenario.model_validate(data)
     except ValidationError as exc:
         prefix = f"{source}: " if source else ""
-        lines = [_format_error(e, prefix) for e in exc.errors()]
+        lines = [_format_error(e, prefix) for e in _merge_length_errors(exc.errors())]
         raise ConfigError("\n".join(lines)) from None
+
+
+def _merge_length_errors(errors: list[dict]) -> list[dict]:
+    """A vector of the wrong length as one error naming the length expected.
+
+    pydantic reports a short tuple as one ``missing`` error per absent item
+    (``loc`` ending in its index) and a long one as ``too_long``; both become
+    ``expected N values`` (the value follows, as in every error).
+    """
+    out: list[dict] = []
+    short: dict[tuple, dict] = {}
+    for e in errors:
+        loc = tuple(e.get("loc", ()))
+        if e.get("type") == "missing" and loc and isinstance(loc[-1], int):
+            merged = short.get(loc[:-1])
+            if merged is None:
+                merged = short[loc[:-1]] = {"loc": loc[:-1], "input": e.get("input"), "n": 0}
+                out.append(merged)
+            merged["n"] = max(merged["n"], loc[-1] + 1)
+            merged["msg"] = f"expected {merged['n']} values"
+            continue
+        if e.get("type") == "too_long" and "max_length" in e.get("ctx", {}):
+            e = dict(e, msg=f"expected {e['ctx']['max_length']} values")
+        out.append(e)
+    return out
 
 
 def load_scenario(path: str | Path, **updates: Any) -> Scenario:
