@@ -32,6 +32,7 @@ from spacehil.math3d import (
     rot_angle_between,
     rpy_to_mat,
     shift_wrench,
+    skew,
     tf_apply,
     tf_from_array,
     tf_inv,
@@ -365,3 +366,11 @@ def test_quat_renormalize_is_normalize_to_rounding_and_falls_back_far_from_unit(
         np.testing.assert_allclose(got, quat_normalize(tuple(q)), rtol=0, atol=3e-16)
     far = (2.0, 0.0, 0.0, 0.0)  # outside the Newton step's range: the full normalisation
     assert quat_renormalize(far) == (1.0, 0.0, 0.0, 0.0)
+
+
+@given(vec3, vec3)
+def test_skew_is_the_cross_product_matrix(a, b):
+    """``skew(a) @ b`` is ``a x b`` (numpy's), and ``skew(a)`` is antisymmetric."""
+    S = skew(a)
+    np.testing.assert_allclose(S @ np.asarray(b), np.cross(a, b), rtol=1e-12, atol=1e-9)
+    np.testing.assert_array_equal(S, -S.T)

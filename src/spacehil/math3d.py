@@ -58,6 +58,7 @@ __all__ = [
     "tf_from_array",
     "tf_to_array",
     "rpy_to_mat",
+    "skew",
     "rot_angle_between",
     "shift_wrench",
 ]
@@ -395,6 +396,15 @@ def rpy_to_mat(roll: float, pitch: float, yaw: float) -> np.ndarray:
             [-sp, cp * sr, cp * cr],
         ]
     )
+
+
+def skew(r) -> np.ndarray:
+    """(3, 3) cross-product matrix ``[r]``: ``skew(r) @ b == r x b``.
+
+    Used at set-up (mobility and inertia terms); not real-time safe.
+    """
+    x, y, z = (float(c) for c in r)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 @kernel

@@ -150,7 +150,7 @@ def _tip_mobility(sc) -> np.ndarray:
     """
     from ...controller.records import initial_bodies
     from ...dynamics import SERVICER, TARGET
-    from ...math3d import quat_to_mat, rpy_to_mat
+    from ...math3d import quat_to_mat, rpy_to_mat, skew
 
     bodies = initial_bodies(sc)
     q2m = getattr(quat_to_mat, "py_func", quat_to_mat)
@@ -163,7 +163,7 @@ def _tip_mobility(sc) -> np.ndarray:
         R = np.array(q2m(tuple(bodies[body, 6:10]))).reshape(3, 3)
         I_inv = R @ np.linalg.inv(cfg.inertia) @ R.T
         r = p_tip - bodies[body, 0:3]
-        X = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+        X = skew(r)
         W += X.T @ I_inv @ X
     return R_tc_S.T @ W @ R_tc_S
 
