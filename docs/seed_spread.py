@@ -6,7 +6,8 @@ compensation.hifi.contact_prediction=false`` to set a variant beside each
 seed. A cell of the README's fidelity tables
 is one draw of the sensor's noise (each scenario's own ``seed``); this prints,
 per scenario and delay, the median and the mean of ``max_abs_cov_error`` over
-seeds 1..N, each cell run as :func:`fidelity_table.cell` runs it. With
+seeds 1..N (or ``--first-seed S``: S..S+N-1), each cell run as
+:func:`fidelity_table.cell` runs it. With
 ``--ab KEY=VALUE`` every seed also runs with that setting (a TOML value:
 ``false``, ``0.003``, ``"reset"``), and the line adds the variant's median and
 mean and in how many seeds the strategy as configured is lower.
@@ -51,6 +52,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--strategy", default="hifi")
     ap.add_argument("--seeds", type=int, default=12, help="seeds 1..N")
+    ap.add_argument("--first-seed", type=int, default=1,
+                    help="start there instead: seeds S..S+N-1 (a held-out set)")  # fmt: skip
     ap.add_argument("--scenarios", default=",".join(SCENARIOS))
     ap.add_argument("--delays", default=",".join(f"{d:g}" for d in DELAYS),
                     help="robot.transport_delay_s values [s]")  # fmt: skip
@@ -58,7 +61,7 @@ def main() -> None:
     ap.add_argument("--out", help="write the per-seed figures to this JSON file")
     args = ap.parse_args()
     variant = _setting(args.ab) if args.ab else None
-    seeds = range(1, args.seeds + 1)
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
     t0 = time.perf_counter()
     table: dict = {}
     for sc in args.scenarios.split(","):
