@@ -24,26 +24,13 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from fidelity_table import DELAYS, SCENARIOS  # noqa: E402
+from fidelity_table import DELAYS, SCENARIOS, cell  # noqa: E402
 
-import spacehil  # noqa: E402
 from spacehil.compensation import strategy_names  # noqa: E402
-from spacehil.errors import RunFault  # noqa: E402
-
-
-def _max_error(path: Path, strategy: str, seed: int, delay: float, truth) -> tuple[float, object]:
-    try:
-        res = spacehil.run(path, strategy, seed=seed, truth=truth,
-                           **{"robot.transport_delay_s": delay})  # fmt: skip
-    except RunFault as exc:
-        res = exc.partial
-    value = (res.summary.get("fidelity") or {}).get("max_abs_cov_error")
-    return (float("nan") if value is None else float(value)), res.truth
 
 
 def scenario_cells(scenario: str, seeds: int, strategy: str) -> dict:
     """``{delay: {"lowest": k, "seeds": N, "beaten_by": {rival: count}, "errors": ...}}``."""
-    path = Path("scenarios") / f"{scenario}.toml"
     truth = True
     out: dict = {}
     for delay in DELAYS:
@@ -51,7 +38,9 @@ def scenario_cells(scenario: str, seeds: int, strategy: str) -> dict:
         for seed in range(1, seeds + 1):
             row = {}
             for st in strategy_names():
-                row[st], tr = _max_error(path, st, seed, delay, truth)
+                figures, tr = cell(scenario, st, delay, truth, seed=seed)
+                value = figures["max_abs_cov_error"]
+                row[st] = float("nan") if value is None else float(value)
                 truth = tr if tr is not None else truth
             per_seed.append(row)
         beaten = collections.Counter()

@@ -26,10 +26,16 @@ SCENARIOS = ("virtual_wall", "docking_2p2hz", "offcentre_impact", "oblique_docki
 DELAYS = (0.0, 0.004, 0.022, 0.042)
 
 
-def cell(scenario: str, strategy: str, delay: float, truth) -> tuple[dict, object]:
+def cell(scenario: str, strategy: str, delay: float, truth, **updates) -> tuple[dict, object]:
+    """One cell's figures and the run's ground truth (to pass on as ``truth``).
+
+    ``updates`` are further settings (``seed=3``, a dotted path), for the
+    scripts that run a cell over noise draws or with a variant.
+    """
     path = Path("scenarios") / f"{scenario}.toml"
     try:
-        res = spacehil.run(path, strategy, truth=truth, **{"robot.transport_delay_s": delay})
+        res = spacehil.run(path, strategy, truth=truth, **{"robot.transport_delay_s": delay},
+                           **updates)  # fmt: skip
         status = "S" if res.summary["stopped_early"] else ""
     except RunFault as exc:
         res = exc.partial

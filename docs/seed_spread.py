@@ -24,21 +24,14 @@ import tomllib
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from fidelity_table import DELAYS, SCENARIOS  # noqa: E402
-
-import spacehil  # noqa: E402
-from spacehil.errors import RunFault  # noqa: E402
+from fidelity_table import DELAYS, SCENARIOS, cell  # noqa: E402
 
 
 def max_error(scenario: str, strategy: str, seed: int, delay: float, updates: dict) -> float:
     """``max_abs_cov_error`` of one run (a fault's partial run counts as it stands)."""
-    path = Path("scenarios") / f"{scenario}.toml"
-    try:
-        res = spacehil.run(path, strategy, seed=seed, **{"robot.transport_delay_s": delay},
-                           **updates)  # fmt: skip
-    except RunFault as exc:
-        res = exc.partial
-    return (res.summary.get("fidelity") or {}).get("max_abs_cov_error", float("nan"))
+    figures, _ = cell(scenario, strategy, delay, True, seed=seed, **updates)
+    value = figures["max_abs_cov_error"]
+    return float("nan") if value is None else value
 
 
 def _setting(text: str) -> dict:
