@@ -81,6 +81,9 @@ def test_paper_parameters_in_shipped_scenarios():
             "initial.relative_velocity_mps: expected 3 values, got [0.02, 0, 0, 0]",
             "",
         ),
+        ({"sensor": {"time_constant_s": 1e308}}, "sensor.time_constant_s", "must be at most"),
+        ({"robot": {"servo_time_constant_s": 1e308}}, "robot.servo_time_constant_s", "at most"),
+        ({"rail": {"time_constant_s": 2.0**63}}, "rail.time_constant_s", "must be at most"),
         (
             {"sensor": {"noise_channel_scale": [1, 1]}},
             "sensor.noise_channel_scale: expected 6 values",

@@ -41,6 +41,11 @@ from .faults.schedule import FaultsConfig
 from .schema import Finite, NonNegFloat, PosFloat, SectionModel, Vec3, _has_bool
 from .sizes import MAX_DELAY_TICKS
 
+#: Longest first-order lag (servo, rail, sensor) in ticks: the pre-roll lasts
+#: 60 of them and the identifier waits 5 after a contact starts; longer leaves
+#: no loop to simulate (and an infinite count would overflow).
+MAX_LAG_TICKS = 2**20
+
 __all__ = [
     "Scenario",
     "BodyConfig",
@@ -429,13 +434,23 @@ class Scenario(_Model):
                     f"robot.command_period_s must be at most {MAX_DELAY_TICKS} samples, got "
                     f"{round(ticks)}"
                 )
+        for field, lag in (
+            ("robot.servo_time_constant_s", self.robot.servo_time_constant_s),
+            ("rail.time_constant_s", self.rail.time_constant_s),
+            ("sensor.time_constant_s", self.sensor.time_constant_s),
+        ):  # the pre-roll and the identifier's settling are counted in multiples of them
+            _ticks(field, lag, self.sample_time_s, MAX_LAG_TICKS)
         n = self.duration_s / self.sample_time_s
         if not math.isfinite(n) or n > 2**31:
             raise ValueError(f"duration_s / sample_time_s = {n:.3g} ticks is too many")
         ident = getattr(self.compensation, "identification", None)
         for field, value, most in (
             ("sensor_delay_s", getattr(ident, "sensor_delay_s", None), MAX_DELAY_TICKS),
-            ("sensor_time_constant_s", getattr(ident, "sensor_time_constant_s", None), 2**28),
+            (
+                "sensor_time_constant_s",
+                getattr(ident, "sensor_time_constant_s", None),
+                MAX_LAG_TICKS,
+            ),
         ):
             if value is not None:  # rounded in identification.params
                 _ticks(f"compensation.identification.{field}", value, self.sample_time_s, most)
