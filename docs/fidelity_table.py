@@ -1,6 +1,7 @@
 """Measure the README's fidelity table: max |dCoV| of every strategy, scenario and delay.
 
-Run from the repository root: ``python docs/fidelity_table.py [--out docs/fidelity.json]``.
+Run from the repository root: ``python docs/fidelity_table.py [--out docs/fidelity.json]``;
+``--markdown docs/fidelity.json`` prints the README's tables from a measured file.
 Each cell is ``summary["fidelity"]["max_abs_cov_error"]`` of ``spacehil.run`` with
 ``robot.transport_delay_s = X`` set (nothing else: every strategy keeps its own
 estimates), the ground truth simulated once per scenario (it does not depend
@@ -49,10 +50,57 @@ def cell(scenario: str, strategy: str, delay: float, truth, **updates) -> tuple[
     }, res.truth
 
 
+def _value(c: dict, best: float | None) -> str:
+    """One cell as the README prints it: the figure (bold: the column's lowest), S, (k/n)."""
+    v = c["max_abs_cov_error"]
+    if v is None:
+        return "-"
+    s = f"{v:.2f}" if v >= 1 else f"{v:.4f}"
+    if v == best:
+        s = f"**{s}**"
+    if c["status"]:
+        s += f" {c['status']}"
+    k, n = c["n_compared"], c["n_expected"]
+    if k is not None and n is not None and k < n:
+        s += f" ({k}/{n})"
+    return s
+
+
+def markdown(table: dict, scenario: str) -> str:
+    """The README's table of one scenario from a ``fidelity.json`` (strategies x delays)."""
+    rows = table[scenario]
+    keys = [f"{d:g}" for d in DELAYS]
+    best = {}
+    for key in keys:
+        vals = [r[key]["max_abs_cov_error"] for r in rows.values()]
+        vals = [v for v in vals if v is not None]
+        best[key] = min(vals) if vals else None
+    heads = " | ".join("X = 0" if d == 0 else f"{d * 1000:g} ms" for d in DELAYS)
+    lines = [
+        f"**{scenario}** (max |ΔCoV|; total robot delay = X + 8 ms servo lag)",
+        "",
+        f"| strategy | {heads} |",
+        "|---" * (len(DELAYS) + 1) + "|",
+    ]
+    for name, r in rows.items():
+        cells = " | ".join(_value(r[key], best[key]) for key in keys)
+        lines.append(f"| `{name}` | {cells} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--out", default="docs/fidelity.json")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="docs/fidelity.json", help="where the measured table goes")
+    ap.add_argument(
+        "--markdown",
+        metavar="JSON",
+        help="measure nothing: print the README's tables from this fidelity.json",
+    )
     args = ap.parse_args()
+    if args.markdown:
+        table = json.loads(Path(args.markdown).read_text())
+        print("\n\n".join(markdown(table, sc) for sc in SCENARIOS))
+        return
     t0 = time.perf_counter()
     table: dict = {}
     for sc in SCENARIOS:

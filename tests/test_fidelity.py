@@ -320,3 +320,59 @@ def test_new_scenario_runs_with_every_strategy(name, tmp_path):
     if name in ("offcentre_impact", "oblique_docking"):  # 6 DOF: the bodies spin
         w = [np.linalg.norm(c.angular_velocity_out_radps) for c in p.truth.collisions]
         assert min(w) > 1e-3, f"{name}: truth spin after each collision {w}"
+
+
+# -- the README's fidelity tables -----------------------------------------------------
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+
+def _fidelity_table_script():
+    """``docs/fidelity_table.py`` as a module (it is a script, not part of the package)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("fidelity_table", DOCS / "fidelity_table.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_readme_fidelity_tables_are_the_measured_file():
+    """Each of the README's six tables is what ``docs/fidelity.json`` says, cell by cell."""
+    import json
+
+    ft = _fidelity_table_script()
+    table = json.loads((DOCS / "fidelity.json").read_text())
+    readme = (DOCS.parent / "README.md").read_text()
+    assert set(ft.SCENARIOS) <= set(table)
+    for sc in ft.SCENARIOS:
+        block = ft.markdown(table, sc)
+        assert block in readme, f"README's {sc} table differs from docs/fidelity.json:\n{block}"
+
+
+@pytest.mark.slow
+def test_fidelity_file_is_what_the_code_measures(monkeypatch):
+    """One column of ``docs/fidelity.json`` measured again: the contested cell, soft_wall at 22 ms.
+
+    Every strategy's status and the collisions it reached, and the max |dCoV| of
+    those the safety stop did not end (a diverging run's last figure is the
+    divergence's, not a fidelity); a stale file (a strategy changed since it was
+    measured) fails here.
+    """
+    import json
+
+    monkeypatch.chdir(DOCS.parent)  # the script's scenarios/ is relative
+    ft = _fidelity_table_script()
+    table = json.loads((DOCS / "fidelity.json").read_text())["soft_wall"]
+    truth = True
+    for name in spacehil.compensation.strategy_names():
+        fresh, tr = ft.cell("soft_wall", name, 0.022, truth)
+        truth = tr if tr is not None else True
+        filed = table[name]["0.022"]
+        assert fresh["status"] == filed["status"], name
+        assert fresh["n_compared"] == filed["n_compared"], name
+        if filed["status"]:
+            continue
+        assert fresh["max_abs_cov_error"] == pytest.approx(
+            filed["max_abs_cov_error"], rel=1e-6, abs=1e-9
+        ), name
