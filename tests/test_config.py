@@ -59,7 +59,9 @@ def test_paper_parameters_in_shipped_scenarios():
         ({"sensor": {"time_constant_s": -1.0}}, "sensor.time_constant_s", "must be >= 0"),
         ({"contact": {"stiffnes_N_per_m": 1.0}}, "contact.stiffnes_N_per_m", "unknown field"),
         ({"colour": "red"}, "colour", "unknown field"),
-        ({"strategy": "magic"}, "strategy", "unknown strategy 'magic'"),
+        ({"strategy": "magic"}, "strategy", "not a known strategy (known: none, "),
+        ({"strategy": "magic"}, "strategy", "hifi"),
+        ({"strategy": "magic"}, "strategy", "), got 'magic'"),
         (
             {"detection": {"force_on_N": 2.0, "force_off_N": 5.0}},
             "detection",

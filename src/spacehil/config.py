@@ -398,7 +398,7 @@ class Scenario(_Model):
     def _known_strategy(cls, v):
         known = strategy_names()
         if v not in known:
-            raise ValueError(f"unknown strategy {v!r}; known: {', '.join(known)}")
+            raise ValueError(f"not a known strategy (known: {', '.join(known)})")
         return v
 
     @model_validator(mode="after")
