@@ -1,7 +1,9 @@
 """In how many noise draws is one strategy the lowest of all, cell by cell.
 
 Run from the repository root, e.g. ``python docs/best_over_seeds.py --seeds 12
---workers 2`` (the README's "over seeds" table, about 8 min on 2 cores). The
+--workers 2 --out docs/best_over_seeds.json`` (the README's "over noise draws"
+table, 30-60 s on 2 cores once compiled; ``--markdown FILE`` prints it from a
+written file). The
 README's fidelity table is one draw of the sensor noise per cell (each
 scenario's own ``seed``); this runs every strategy of every cell
 (:func:`fidelity_table.cell`: ``robot.transport_delay_s`` set, nothing else)
@@ -60,6 +62,18 @@ def scenario_cells(scenario: str, seeds: int, strategy: str) -> dict:
     return out
 
 
+def markdown(table: dict) -> str:
+    """The README's table: per scenario and delay, in how many seeds the strategy was lowest."""
+    lines = [
+        f"| scenario | {' | '.join(f'{d * 1e3:g} ms' for d in DELAYS)} |",
+        "|---|" + "---|" * len(DELAYS),
+    ]
+    for sc, cells in table.items():
+        row = [f"{c['lowest']}/{c['seeds']}" for c in cells.values()]
+        lines.append(f"| `{sc}` | {' | '.join(row)} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--strategy", default="hifi")
@@ -67,7 +81,11 @@ def main() -> None:
     ap.add_argument("--scenarios", default=",".join(SCENARIOS))
     ap.add_argument("--workers", type=int, default=1, help="scenarios run in parallel")
     ap.add_argument("--out", help="write every seed's figures to this JSON file")
+    ap.add_argument("--markdown", metavar="JSON", help="measure nothing: the table of this file")
     args = ap.parse_args()
+    if args.markdown:
+        print(markdown(json.loads(Path(args.markdown).read_text())))
+        return
     if args.strategy not in strategy_names():
         raise SystemExit(f"--strategy: unknown strategy {args.strategy!r}")
     names = args.scenarios.split(",")
@@ -76,12 +94,8 @@ def main() -> None:
         results = list(pool.map(scenario_cells, names, [args.seeds] * len(names),
                                 [args.strategy] * len(names)))  # fmt: skip
     table = dict(zip(names, results, strict=True))
-    print(f"{time.perf_counter() - t0:.0f} s")
-    print(f"\n| scenario | {' | '.join(f'{d * 1e3:g} ms' for d in DELAYS)} |")
-    print("|---|" + "---|" * len(DELAYS))
-    for sc, cells in table.items():
-        row = [f"{c['lowest']}/{c['seeds']}" for c in cells.values()]
-        print(f"| `{sc}` | {' | '.join(row)} |")
+    print(f"{time.perf_counter() - t0:.0f} s\n")
+    print(markdown(table))
     if args.out:
         Path(args.out).write_text(json.dumps(table, indent=1))
 

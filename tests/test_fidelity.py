@@ -327,13 +327,18 @@ def test_new_scenario_runs_with_every_strategy(name, tmp_path):
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 
-def _fidelity_table_script():
-    """``docs/fidelity_table.py`` as a module (it is a script, not part of the package)."""
+def _docs_script(name: str):
+    """A script of ``docs/`` as a module (``sys.path`` as it was after its own imports)."""
     import importlib.util
+    import sys
 
-    spec = importlib.util.spec_from_file_location("fidelity_table", DOCS / "fidelity_table.py")
+    path = list(sys.path)
+    spec = importlib.util.spec_from_file_location(name, DOCS / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    try:
+        spec.loader.exec_module(mod)
+    finally:
+        sys.path[:] = path
     return mod
 
 
@@ -341,7 +346,7 @@ def test_readme_fidelity_tables_are_the_measured_file():
     """Each of the README's six tables is what ``docs/fidelity.json`` says, cell by cell."""
     import json
 
-    ft = _fidelity_table_script()
+    ft = _docs_script("fidelity_table")
     table = json.loads((DOCS / "fidelity.json").read_text())
     readme = (DOCS.parent / "README.md").read_text()
     assert set(ft.SCENARIOS) <= set(table)
@@ -362,7 +367,7 @@ def test_fidelity_file_is_what_the_code_measures(monkeypatch):
     import json
 
     monkeypatch.chdir(DOCS.parent)  # the script's scenarios/ is relative
-    ft = _fidelity_table_script()
+    ft = _docs_script("fidelity_table")
     table = json.loads((DOCS / "fidelity.json").read_text())["soft_wall"]
     truth = True
     for name in spacehil.compensation.strategy_names():
@@ -376,3 +381,29 @@ def test_fidelity_file_is_what_the_code_measures(monkeypatch):
         assert fresh["max_abs_cov_error"] == pytest.approx(
             filed["max_abs_cov_error"], rel=1e-6, abs=1e-9
         ), name
+
+
+def test_readme_over_noise_draws_is_the_measured_file():
+    """The README's "over noise draws" table and its accuracy figures are
+    ``docs/best_over_seeds.json``'s, and the file's counts are its own seeds' figures."""
+    import json
+
+    bos = _docs_script("best_over_seeds")
+    table = json.loads((DOCS / "best_over_seeds.json").read_text())
+    readme = (DOCS.parent / "README.md").read_text()
+    flat = "\n".join(line.strip() for line in readme.splitlines())  # the table is in a bullet
+    assert bos.markdown(table) in flat
+    for sc, cells in table.items():
+        for delay, c in cells.items():
+            rows = c["errors"]
+            assert len(rows) == c["seeds"] == 12, (sc, delay)
+            lowest = sum(all(not v < r["hifi"] for v in r.values()) for r in rows)
+            assert lowest == c["lowest"], (sc, delay)
+    # "within 0.005 in 11 of 12 draws at 4 ms ... within 0.01 in all, worst 0.0074"
+    for sc in ("virtual_wall", "docking_2p2hz"):
+        hifi = {d: [r["hifi"] for r in c["errors"]] for d, c in table[sc].items()}
+        assert sum(v <= 0.005 for v in hifi["0.004"]) == 11, sc
+        assert all(9 <= sum(v <= 0.005 for v in h) <= 11 for h in hifi.values()), sc
+    worst = max(r["hifi"] for sc in ("virtual_wall", "docking_2p2hz")
+                for c in table[sc].values() for r in c["errors"])  # fmt: skip
+    assert f"worst {100 * worst:.2f} %" in flat.replace("\n", " ")
