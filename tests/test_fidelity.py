@@ -9,7 +9,9 @@ impact rebounds straight back in the loop as in space.
 
 from __future__ import annotations
 
+import json
 import math
+import statistics
 from pathlib import Path
 
 import numpy as np
@@ -344,8 +346,6 @@ def _docs_script(name: str):
 
 def test_readme_fidelity_tables_are_the_measured_file():
     """Each of the README's six tables is what ``docs/fidelity.json`` says, cell by cell."""
-    import json
-
     ft = _docs_script("fidelity_table")
     table = json.loads((DOCS / "fidelity.json").read_text())
     readme = (DOCS.parent / "README.md").read_text()
@@ -364,8 +364,6 @@ def test_fidelity_file_is_what_the_code_measures(monkeypatch):
     divergence's, not a fidelity); a stale file (a strategy changed since it was
     measured) fails here.
     """
-    import json
-
     monkeypatch.chdir(DOCS.parent)  # the script's scenarios/ is relative
     ft = _docs_script("fidelity_table")
     table = json.loads((DOCS / "fidelity.json").read_text())["soft_wall"]
@@ -384,10 +382,9 @@ def test_fidelity_file_is_what_the_code_measures(monkeypatch):
 
 
 def test_readme_over_noise_draws_is_the_measured_file():
-    """The README's "over noise draws" table and its accuracy figures are
-    ``docs/best_over_seeds.json``'s, and the file's counts are its own seeds' figures."""
-    import json
-
+    """The README's "over noise draws" table, its accuracy figures and the table of
+    ``hifi``'s medians over seeds 1-12 are ``docs/best_over_seeds.json``'s, and the
+    file's counts are its own seeds' figures."""
     bos = _docs_script("best_over_seeds")
     table = json.loads((DOCS / "best_over_seeds.json").read_text())
     readme = (DOCS.parent / "README.md").read_text()
@@ -404,6 +401,12 @@ def test_readme_over_noise_draws_is_the_measured_file():
         hifi = {d: [r["hifi"] for r in c["errors"]] for d, c in table[sc].items()}
         assert sum(v <= 0.005 for v in hifi["0.004"]) == 11, sc
         assert all(9 <= sum(v <= 0.005 for v in h) <= 11 for h in hifi.values()), sc
+    # the table of hifi's median and mean over the same seeds
+    for sc, cells in table.items():
+        hifi = [[r["hifi"] for r in c["errors"]] for c in cells.values()]
+        med = " / ".join(f"{statistics.median(h):.4f}" for h in hifi)
+        mean = " / ".join(f"{statistics.mean(h):.4f}" for h in hifi)
+        assert f"| {sc} | {med} | {mean} |" in flat, sc
     worst = max(r["hifi"] for sc in ("virtual_wall", "docking_2p2hz")
                 for c in table[sc].values() for r in c["errors"])  # fmt: skip
     assert f"worst {100 * worst:.2f} %" in flat.replace("\n", " ")
