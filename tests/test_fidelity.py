@@ -353,6 +353,17 @@ def test_readme_fidelity_tables_are_the_measured_file():
     for sc in ft.SCENARIOS:
         block = ft.markdown(table, sc)
         assert block in readme, f"README's {sc} table differs from docs/fidelity.json:\n{block}"
+    # "lowest of all strategies in 23 of the 24 cells", the exception soft_wall at 22 ms
+    misses = []
+    for sc in ft.SCENARIOS:
+        for delay in (f"{d:g}" for d in ft.DELAYS):
+            ours = table[sc]["hifi"][delay]["max_abs_cov_error"]
+            others = [r[delay]["max_abs_cov_error"] for st, r in table[sc].items() if st != "hifi"]
+            if any(v is not None and v <= ours for v in others):
+                misses.append((sc, delay))
+    assert misses == [("soft_wall", "0.022")]
+    flat = " ".join(readme.split())
+    assert "lowest of all strategies in 23 of the 24 (scenario, delay) cells" in flat
 
 
 @pytest.mark.slow
