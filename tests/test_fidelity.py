@@ -364,6 +364,28 @@ def test_readme_fidelity_tables_are_the_measured_file():
     assert misses == [("soft_wall", "0.022")]
     flat = " ".join(readme.split())
     assert "lowest of all strategies in 23 of the 24 (scenario, delay) cells" in flat
+    # the "Which to pick" paragraph's ranges
+    central = ("virtual_wall", "docking_2p2hz", "soft_wall", "stiff_wall")
+    six_dof = ("offcentre_impact", "oblique_docking")
+
+    def figures(names, strategy, delays=("0", "0.004", "0.022", "0.042")):
+        return [table[sc][strategy][d] for sc in names for d in delays]
+
+    assert max(c["max_abs_cov_error"] for c in figures(central, "hifi")) < 0.006
+    assert max(c["max_abs_cov_error"] for c in figures(six_dof, "hifi")) < 0.012
+    late = ("0.022", "0.042")
+    tdpn = figures(central + six_dof, "tdpn2port", late)
+    assert {c["n_compared"] for c in tdpn} <= set(range(3, 7))
+    assert all(c["n_compared"] < c["n_expected"] for c in tdpn)
+    not_soft = tuple(sc for sc in central + six_dof if sc != "soft_wall")
+    off = [c["max_abs_cov_error"] for c in figures(not_soft, "tdpn2port", late)]
+    assert f"{100 * min(off):.1f}-{100 * max(off):.0f} % off" in flat
+    paper = [c["max_abs_cov_error"] for c in figures(central, "paper")]
+    assert f"({100 * min(paper):.0f}-{100 * max(paper):.0f} % off)" in flat
+    for st in ("tdpa", "tank", "wave"):
+        assert not any(c["status"] for c in figures(central + six_dof, st)), st
+    for st in ("none", "lead", "krenn", "epos_hybrid", "qi_lead", "smith_force", "pos_predict"):
+        assert min(c["max_abs_cov_error"] for c in figures(central + six_dof, st, late)) >= 0.4
 
 
 @pytest.mark.slow
