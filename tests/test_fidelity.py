@@ -427,7 +427,10 @@ def test_readme_over_noise_draws_is_the_measured_file():
         for delay, c in cells.items():
             rows = c["errors"]
             assert len(rows) == c["seeds"] == 12, (sc, delay)
-            lowest = sum(all(not v < r["hifi"] for v in r.values()) for r in rows)
+            # the script's rule: a rival's NaN never beats, hifi's NaN is beaten by all
+            lowest = sum(
+                r["hifi"] == r["hifi"] and all(not v < r["hifi"] for v in r.values()) for r in rows
+            )
             assert lowest == c["lowest"], (sc, delay)
     # "within 0.005 in 11 of 12 draws at 4 ms ... within 0.01 in all, worst 0.0074"
     for sc in ("virtual_wall", "docking_2p2hz"):
