@@ -19,6 +19,7 @@ import pytest
 
 import spacehil
 import spacehil.runner as runner
+from scriptutil import load_script
 from spacehil.compare import compare
 from spacehil.metrics import (
     FIDELITY_COLLISIONS,
@@ -329,24 +330,9 @@ def test_new_scenario_runs_with_every_strategy(name, tmp_path):
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 
-def _docs_script(name: str):
-    """A script of ``docs/`` as a module (``sys.path`` as it was after its own imports)."""
-    import importlib.util
-    import sys
-
-    path = list(sys.path)
-    spec = importlib.util.spec_from_file_location(name, DOCS / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    try:
-        spec.loader.exec_module(mod)
-    finally:
-        sys.path[:] = path
-    return mod
-
-
 def test_readme_fidelity_tables_are_the_measured_file():
     """Each of the README's six tables is what ``docs/fidelity.json`` says, cell by cell."""
-    ft = _docs_script("fidelity_table")
+    ft = load_script("docs/fidelity_table.py")
     table = json.loads((DOCS / "fidelity.json").read_text())
     readme = (DOCS.parent / "README.md").read_text()
     assert set(ft.SCENARIOS) <= set(table)
@@ -398,7 +384,7 @@ def test_fidelity_file_is_what_the_code_measures(monkeypatch):
     measured) fails here.
     """
     monkeypatch.chdir(DOCS.parent)  # the script's scenarios/ is relative
-    ft = _docs_script("fidelity_table")
+    ft = load_script("docs/fidelity_table.py")
     table = json.loads((DOCS / "fidelity.json").read_text())["soft_wall"]
     truth = True
     for name in spacehil.compensation.strategy_names():
@@ -418,7 +404,7 @@ def test_readme_over_noise_draws_is_the_measured_file():
     """The README's "over noise draws" table, its accuracy figures and the table of
     ``hifi``'s medians over seeds 1-12 are ``docs/best_over_seeds.json``'s, and the
     file's counts are its own seeds' figures."""
-    bos = _docs_script("best_over_seeds")
+    bos = load_script("docs/best_over_seeds.py")
     table = json.loads((DOCS / "best_over_seeds.json").read_text())
     readme = (DOCS.parent / "README.md").read_text()
     flat = "\n".join(line.strip() for line in readme.splitlines())  # the table is in a bullet

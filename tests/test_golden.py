@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from scriptutil import load_script
+
 HERE = Path(__file__).parent
 GOLDEN = HERE / "golden"
 ROOT = HERE.parent
@@ -50,11 +52,7 @@ def test_golden_files_cover_every_builtin_strategy_on_both_scenarios():
 
 @pytest.mark.parametrize("case", CASES)
 def test_run_reproduces_golden_summary(case):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("make_golden", GOLDEN / "make_golden.py")
-    make_golden = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(make_golden)
+    make_golden = load_script("tests/golden/make_golden.py")
     scenario, strategy = case.rsplit("_", 1)
     golden = json.loads((GOLDEN / f"{case}.json").read_text())
     got = json.loads(json.dumps(make_golden.golden(scenario, strategy)))

@@ -10,13 +10,13 @@ estimates are off on purpose.
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import spacehil
+from scriptutil import load_script
 
 SCENARIOS = Path(__file__).parent.parent / "scenarios"
 
@@ -136,14 +136,6 @@ def test_the_first_contact_is_given_the_damping_the_identifier_did_not_have_yet(
     assert abs(first[0] - first[1]) <= 0.0008, first
 
 
-def _noise_work_module():
-    path = Path(__file__).parent.parent / "docs" / "noise_work.py"
-    spec = importlib.util.spec_from_file_location("noise_work", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_with_the_noise_what_is_left_of_each_rebound_error_is_the_noises_work():
     """At the noise's floor: each collision's own rebound error (the part it does
     not inherit) is the energy the sensor noise fed the model, its draws
@@ -152,7 +144,7 @@ def test_with_the_noise_what_is_left_of_each_rebound_error_is_the_noises_work():
     1-8, ``python docs/noise_work.py``); the floor itself, the noise's projection
     on the contact's velocity, is what any estimate of one contact's
     dissipation from its own samples keeps."""
-    nw = _noise_work_module()
+    nw = load_script("docs/noise_work.py")
     rows = []
     for seed in (1, 2):
         res = spacehil.run(

@@ -22,13 +22,13 @@ latency statistics are printed (``pytest -s``). The full 60 s check is
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 from pathlib import Path
 
 import numpy as np
 
 import spacehil
+from scriptutil import load_script
 from spacehil.hw.emulator import RigEmulator
 from spacehil.rt.log import read_log
 from spacehil.rt.runner import rig_driver, run_hil
@@ -39,17 +39,8 @@ DURATION_S = 9.0  # three collisions (0.5, 3.4, 6.3 s)
 TOLERANCE = 0.02
 
 
-def _check_module():
-    spec = importlib.util.spec_from_file_location(
-        "loopback_check", ROOT / "docs" / "loopback_check.py"
-    )
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_loopback_renders_the_offline_runs_collisions(tmp_path):
-    covs = _check_module().collision_covs
+    covs = load_script("docs/loopback_check.py").collision_covs
     sc = spacehil.load_scenario(SCENARIO, strategy="paper")
     rsi, ft = "127.0.0.1:59440", "127.0.0.1:59441"
     emu = RigEmulator(sc, rsi_peer=rsi, netft_bind=ft, cycle_s=0.004)
