@@ -113,6 +113,30 @@ def test_in_contact_the_predicted_contact_beats_the_second_order_lead_at_a_50_ms
     assert lead > 1.5 * err, (lead, err)
 
 
+def test_the_stiff_wall_s_remainder_at_a_50_ms_lag_is_the_step_law_s():
+    """README and docs/design.md item 19: noise off, 200 N/mm, 42 ms. On the Step
+    law (damping growing with depth) the linear Eq. 21 ends each contact from
+    the second on with the stiffness 0.7-1.1 % low, and after the first
+    collision each one loses another 0.045 % of rebound; on a linear wall
+    (``contact.p_max_m = 0``) the stiffness converges and nothing is added
+    after the first collision."""
+
+    def run(**extra):
+        updates = {"robot.transport_delay_s": 0.042, "sensor.noise_force_N": 0.0, **extra}
+        _, res = max_cov_error("stiff_wall", **updates)
+        comp = res.summary["comparison"]
+        err = [c["cov"] - c["truth_cov"] for c in comp if c.get("truth_cov") is not None]
+        k_end = [c["k_hat_N_per_m"] / 200_000.0 - 1.0 for c in res.summary["collisions"]]
+        return np.diff(err), np.array(k_end[1:])
+
+    step_drift, step_k = run()
+    lin_drift, lin_k = run(**{"contact.p_max_m": 0.0})
+    assert np.all((-0.012 < step_k) & (step_k < -0.006)), step_k
+    assert np.all(np.abs(lin_k) < 0.005), lin_k
+    assert -0.0006 < step_drift[1:].mean() < -0.0003, step_drift
+    assert abs(lin_drift[1:].mean()) < 0.0001, lin_drift
+
+
 def test_the_first_contact_is_given_the_damping_the_identifier_did_not_have_yet():
     """The identifier's damping starts at 0 and its first update comes about 40
     ticks into the run's first contact. At 42 ms the robot, whose commands are
