@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 import spacehil
+from netutil import free_udp_pair
 from scriptutil import load_script
 from spacehil.hw.emulator import RigEmulator
 from spacehil.rt.log import read_log
@@ -42,7 +43,8 @@ TOLERANCE = 0.02
 def test_loopback_renders_the_offline_runs_collisions(tmp_path):
     covs = load_script("docs/loopback_check.py").collision_covs
     sc = spacehil.load_scenario(SCENARIO, strategy="paper")
-    rsi, ft = "127.0.0.1:59440", "127.0.0.1:59441"
+    port = free_udp_pair()  # OS-assigned: another suite on this machine may be running
+    rsi, ft = f"127.0.0.1:{port}", f"127.0.0.1:{port + 1}"
     emu = RigEmulator(sc, rsi_peer=rsi, netft_bind=ft, cycle_s=0.004)
     drv = rig_driver(sc, rsi, ft)
     switch = sys.getswitchinterval()

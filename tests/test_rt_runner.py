@@ -233,24 +233,19 @@ def test_no_robot_packet_stops(wall, tmp_path):
     assert res.summary["ticks"] == 1 + 18 * 4  # 19 packets: the first runs its own tick only
 
 
-def test_the_rig_hook_says_clearly_what_is_missing(wall, monkeypatch):
+def test_the_rig_driver_is_built_from_the_addresses_given(wall):
     assert parse_address("10.0.0.2:49152") == ("10.0.0.2", 49152)
     assert parse_address(":49001") == ("127.0.0.1", 49001)
     with pytest.raises(ConfigError, match="HOST:PORT"):
         parse_address("localhost:http")
-    try:  # the rig drivers as they are now: built, not opened (no socket yet)
-        import spacehil.hw.rig  # noqa: F401
-    except ImportError:
-        pass
-    else:
-        drv = rig_driver(wall, "127.0.0.1:0", "127.0.0.1:49152")
-        assert isinstance(drv, Driver) and drv.pacing == "robot"
-    import spacehil.hw
-
-    monkeypatch.delattr(spacehil.hw, "rig", raising=False)
-    monkeypatch.setitem(__import__("sys").modules, "spacehil.hw.rig", None)
-    with pytest.raises(ConfigError, match="spacehil.hw.rig"):
-        rig_driver(wall, "127.0.0.1:49001", "127.0.0.1:49152")
+    with pytest.raises(ConfigError, match="0..65535"):
+        rig_driver(wall, "127.0.0.1:70000", None)
+    # built, not opened (no socket yet): the sensor's address as given, or the RDT default
+    drv = rig_driver(wall, "127.0.0.1:0", "127.0.0.1:49001")
+    assert isinstance(drv, Driver) and drv.pacing == "robot"
+    assert drv.rsi.address is None and repr(drv.netft) == "NetFtDriver(127.0.0.1:49001)"
+    assert repr(rig_driver(wall, None, None).netft) == "NetFtDriver(127.0.0.1:49152)"
+    assert drv.cycle_s == pytest.approx(0.004)  # the RSI cycle: the scenario's, else 4 ms
 
 
 def test_a_measurement_record_is_what_the_driver_fills(wall):

@@ -191,68 +191,35 @@ def parse_address(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]
 
 
 def rig_driver(scenario: Scenario, rsi_bind: str | None, netft: str | None, **options):
-    """HOOK for the real rig: the KUKA RSI and ATI Net F/T drivers of ``spacehil.hw``.
-
-    ======================================================================
-    HOOK (issue 11): the RSI / Net F/T drivers and their emulator are
-    written in ``spacehil.hw`` by another engineer. ``spacehil.hw.rig`` is
-    imported lazily here. If it has ``make_driver(scenario, rsi_bind=(host,
-    port) | None, netft=(host, port) | None, **options)``, that is called;
-    otherwise a ``RigDriver(RsiDriver(bind="HOST:PORT"),
-    NetFtDriver(sensor="HOST:PORT", tick_s=sample_time_s))`` is built (its
-    API as of this writing). Adjust here once that API is settled.
-    ======================================================================
+    """The real rig's driver: KUKA RSI and ATI Net F/T (:func:`spacehil.hw.rig.make_driver`).
 
     Parameters
     ----------
     scenario : Scenario
     rsi_bind : str or None
-        ``HOST:PORT`` the RSI server binds (the robot controller is the client).
+        ``HOST:PORT`` the RSI server binds (the robot controller is the client;
+        default ``127.0.0.1:59152``).
     netft : str or None
-        ``HOST:PORT`` of the Net F/T sensor.
+        ``HOST:PORT`` of the Net F/T sensor (default ``127.0.0.1:49152``).
     **options
-        Passed on to ``make_driver`` (or to ``RsiDriver``).
+        Passed on to :func:`~spacehil.hw.rig.make_driver` (its keywords, or
+        fields of :class:`~spacehil.hw.kuka_rsi.RsiConfig`).
 
     Returns
     -------
-    Driver
+    spacehil.hw.rig.RigDriver
+        Built, not opened: :func:`run_hil` opens it.
 
     Raises
     ------
     spacehil.errors.ConfigError
-        When ``spacehil.hw.rig`` is not there (yet), or its drivers cannot
-        be built from these arguments.
+        When an address is not ``HOST:PORT`` with a port in 0..65535.
     """
+    from ..hw.rig import make_driver
+
     rsi = parse_address(rsi_bind) if rsi_bind else None
     ft = parse_address(netft) if netft else None
-    try:
-        from ..hw import rig  # lazily: the module is written elsewhere
-    except ImportError as exc:
-        if getattr(exc, "name", None) not in ("spacehil.hw.rig", None):
-            raise
-        raise ConfigError(
-            "--rsi-bind/--netft need the rig drivers (spacehil.hw.rig: KUKA RSI and ATI Net F/T), "
-            "which are not in this version yet; run without them to use the simulated "
-            "facility (SimDriver)"
-        ) from None
-    make = getattr(rig, "make_driver", None)
-    if make is not None:
-        return make(scenario, rsi_bind=rsi, netft=ft, **options)
-    if rsi is None or ft is None:
-        raise ConfigError("the rig needs both --rsi-bind HOST:PORT and --netft HOST:PORT")
-    try:
-        from ..hw.ati_netft import NetFtDriver
-        from ..hw.kuka_rsi import RsiDriver
-
-        return rig.RigDriver(
-            RsiDriver(bind=f"{rsi[0]}:{rsi[1]}", **options),
-            NetFtDriver(sensor=f"{ft[0]}:{ft[1]}", tick_s=scenario.sample_time_s),
-        )
-    except (ImportError, AttributeError, TypeError) as exc:
-        raise ConfigError(
-            f"spacehil.hw.rig's drivers could not be built ({type(exc).__name__}: {exc}); "
-            "update the hook spacehil.rt.runner.rig_driver to their API"
-        ) from None
+    return make_driver(scenario, rsi_bind=rsi, netft=ft, **options)
 
 
 @kernel
