@@ -249,3 +249,19 @@ def test_help_texts_keep_their_units(command, text):
     result = CliRunner().invoke(app, command, terminal_width=200)
     assert result.exit_code == 0, result.output
     assert text in " ".join(result.output.split()), result.output
+
+
+@pytest.mark.parametrize(
+    "args, named",
+    [
+        (["--netft-bind", "nonsense"], "--netft-bind"),
+        (["--rsi-bind", "127.0.0.1:70000"], "--rsi-bind"),
+        (["--netft", "127.0.0.1:http"], "--netft"),
+    ],
+)
+def test_hil_s_rig_addresses_are_checked_before_any_socket(tmp_path, args, named):
+    out = tmp_path / "hil"
+    result = CliRunner().invoke(app, ["hil", str(VW), "--out", str(out), *args])
+    assert result.exit_code == 2, f"exit code {result.exit_code}: {result.output}"
+    assert named in _flat(result.output), result.output
+    assert not out.exists(), "nothing may be written for a bad address"

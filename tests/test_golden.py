@@ -1,4 +1,4 @@
-"""The physics did not change: every strategy reproduces the golden summaries.
+"""The physics did not change: the four strategies of cd1476c reproduce its golden summaries.
 
 The files in ``tests/golden/`` were captured by ``tests/golden/make_golden.py``
 at commit cd1476c, before the redesign of issue 10 (boundary records,

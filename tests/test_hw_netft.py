@@ -178,6 +178,7 @@ def sensor_and_driver():
 def test_stream_sequence_faults_and_conversion(sensor_and_driver):
     sensor, drv = sensor_and_driver
     assert isinstance(drv, Driver) and drv.pacing == "clock"
+    assert drv.address[0] == "127.0.0.1"  # not told where: the interface towards the sensor
     assert sensor.requests == [(CMD_START, 0)]
     meas = Measurement()
     m = meas.arr[0]
@@ -237,3 +238,24 @@ def test_unreachable_sensor_names_the_address():
         assert decode_request(silent.recvfrom(64)[0]) == (CMD_START, 0)
     finally:
         silent.close()
+
+
+def test_the_client_binds_the_interface_the_route_to_the_sensor_takes():
+    """A client bound to 127.0.0.1 cannot reach a sensor on the rig's network.
+
+    ``local_address_towards`` only consults the routing table (a UDP
+    ``connect`` sends nothing), so the non-loopback case sends no packet.
+    """
+    from spacehil.hw.errors import RigError
+    from spacehil.hw.net import local_address_towards
+
+    assert local_address_towards(("127.0.0.1", 49152)) == "127.0.0.1"
+    assert local_address_towards(("localhost", 0)) == "127.0.0.1"
+    try:
+        ip = local_address_towards(("192.0.2.1", 49152))  # TEST-NET-1: never a real host
+    except RigError as exc:  # a machine with no route off loopback
+        assert "no route to 192.0.2.1:49152" in str(exc)
+    else:
+        assert not ip.startswith("127."), ip
+    with pytest.raises(RigError, match="cannot resolve host"):
+        local_address_towards(("no-such-host.invalid", 49152))

@@ -238,8 +238,10 @@ def test_the_rig_driver_is_built_from_the_addresses_given(wall):
     assert parse_address(":49001") == ("127.0.0.1", 49001)
     with pytest.raises(ConfigError, match="HOST:PORT"):
         parse_address("localhost:http")
-    with pytest.raises(ConfigError, match="0..65535"):
+    with pytest.raises(ConfigError, match="--rsi-bind: .*0..65535"):
         rig_driver(wall, "127.0.0.1:70000", None)
+    with pytest.raises(ConfigError, match="--netft: .*HOST:PORT"):
+        rig_driver(wall, None, "sensor")
     # built, not opened (no socket yet): the sensor's address as given, or the RDT default
     drv = rig_driver(wall, "127.0.0.1:0", "127.0.0.1:49001")
     assert isinstance(drv, Driver) and drv.pacing == "robot"

@@ -789,6 +789,22 @@ def hil(
     netft: Annotated[
         str | None, typer.Option("--netft", help="the rig: Net F/T sensor address HOST:PORT")
     ] = None,
+    rsi_peer: Annotated[
+        str | None,
+        typer.Option(
+            "--rsi-peer",
+            help="the rig: the robot controller's HOST:PORT (port 0: any of its ports); "
+            "packets from others are dropped (default: the first sender)",
+        ),
+    ] = None,
+    netft_bind: Annotated[
+        str | None,
+        typer.Option(
+            "--netft-bind",
+            help="the rig: local HOST:PORT of the Net F/T client (default: a free port on the "
+            "interface the route to the sensor takes)",
+        ),
+    ] = None,
     realtime: Annotated[
         bool, typer.Option(help="ask for SCHED_FIFO, affinity, mlockall, frozen gc")
     ] = True,
@@ -809,12 +825,13 @@ def hil(
 ) -> None:
     """Run SCENARIO's controller in real time against the rig or the simulated facility.
 
-    Without --rsi-bind/--netft the simulated facility (SimDriver) stands in.
+    Without --rsi-bind/--netft/--rsi-peer/--netft-bind the simulated facility
+    (SimDriver) stands in.
     Writes summary.json and the crash-safe log hil_log.arrows; Ctrl-C stops safely.
     With --live, the page at http://127.0.0.1:8050/ shows the run and can stop it.
     """
     from .config import load_scenario
-    from .rt.runner import rig_driver, run_hil
+    from .rt.runner import parse_address, rig_driver, run_hil
     from .rt.simdriver import SimDriver
 
     page = None
@@ -822,8 +839,14 @@ def hil(
         sc = load_scenario(scenario, **_parse_sets(set_))
         if strategy is not None:
             sc = sc.with_updates(strategy=strategy)
-        if rsi_bind or netft:
-            driver = rig_driver(sc, rsi_bind, netft)
+        if rsi_bind or netft or rsi_peer or netft_bind:
+            options = {"peer": rsi_peer} if rsi_peer else {}
+            if netft_bind:
+                try:
+                    options["netft_bind"] = parse_address(netft_bind)
+                except ConfigError as exc:
+                    raise ConfigError(f"--netft-bind: {exc}") from None
+            driver = rig_driver(sc, rsi_bind, netft, **options)
         else:
             driver = SimDriver(sc, pacing=pacing, cycle_s=cycle, lockstep=lockstep)
         limits = None

@@ -14,10 +14,16 @@ a :class:`Strategy`, selected by :mod:`~spacehil.compensation.dispatch`):
 ``lead``   Eq. 10 only
 ``tdpa``   classic passivity observer/controller on the full force
 ``paper``  the paper's method: Eq. 10 + Eq. 16-22 + Eq. 8-9, 11-15
+``hifi``   robot commanded ahead + measured force corrected by the identified model
 =========  ==========================================================
 
+and the rivals of the fidelity comparison, each citing its source:
+``krenn``, ``epos_hybrid``, ``qi_lead``, ``smith_force``, ``pos_predict``,
+``tdpn2port``, ``tank``, ``wave`` (:func:`~spacehil.compensation.strategy_names`
+lists all that are registered).
+
 A new built-in strategy is one new file in ``strategies/`` (found by its
-``STRATEGY``) plus its line in the dispatch switch. A plug-in from outside the
+``STRATEGY``) plus its import and branch in the dispatch switch. A plug-in from outside the
 package (a user's module, a test) is registered at run time with
 :func:`register_strategy`; its config section, fields and log columns join
 the scenario schema, the controller's records and the log, and the tick is

@@ -54,7 +54,14 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from ..boundary import SENSOR_VALID
 from .base import CLOCK_PACED
 from .errors import RigError, RigUnreachableError
-from .net import LOOPBACK, format_address, parse_address, resolve, udp_socket
+from .net import (
+    LOOPBACK,
+    format_address,
+    local_address_towards,
+    parse_address,
+    resolve,
+    udp_socket,
+)
 
 __all__ = [
     "RDT_PORT",
@@ -408,9 +415,11 @@ class NetFtDriver:
         The sensor's ``HOST:PORT`` (default ``127.0.0.1:49152``, where
         ``spacehil emulate`` listens; a real sensor's factory address is
         192.168.1.1).
-    bind : str or tuple
-        Local ``HOST:PORT`` (default ``127.0.0.1:0``; on a rig, the address
-        of the interface on the sensor's network).
+    bind : str or tuple, optional
+        Local ``HOST:PORT`` (default: any free port on the interface the
+        route to the sensor takes, :func:`~spacehil.hw.net.local_address_towards`:
+        ``127.0.0.1`` for a sensor on loopback, the rig-side interface's
+        address for a real one).
     calibration : NetFtCalibration, str or pathlib.Path, optional
         Counts per unit, or the path or text of a ``netftapi2.xml`` (default
         :class:`NetFtCalibration`).
@@ -450,7 +459,7 @@ class NetFtDriver:
     def __init__(
         self,
         sensor=f"{LOOPBACK}:{RDT_PORT}",
-        bind=f"{LOOPBACK}:0",
+        bind=None,
         calibration=None,
         open_timeout_s: float = 0.5,
         tick_s: float = 0.001,
@@ -467,7 +476,8 @@ class NetFtDriver:
             calibration = NetFtCalibration.from_xml(calibration)
         self.calibration = calibration
         self._sensor = parse_address(sensor)
-        self._bind = parse_address(bind)
+        self._bind_cfg = None if bind is None else parse_address(bind)
+        self._bind = self._bind_cfg  # the local address in use (chosen at open when not given)
         self.open_timeout_s = float(open_timeout_s)
         self.tick_s = float(tick_s)
         self.cycle_s = float(cycle_s)
@@ -548,6 +558,7 @@ class NetFtDriver:
             return
         self._reset()
         self._sensor_ip = resolve(self._sensor)
+        self._bind = self._bind_cfg or (local_address_towards(self._sensor_ip), 0)
         sock = udp_socket(self._bind, "ATI Net F/T driver", rcvbuf=1 << 18)
         sock.setblocking(False)
         self._ts = False

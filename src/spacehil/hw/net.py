@@ -11,7 +11,14 @@ import socket
 
 from .errors import RigError
 
-__all__ = ["LOOPBACK", "parse_address", "format_address", "udp_socket", "resolve"]
+__all__ = [
+    "LOOPBACK",
+    "parse_address",
+    "format_address",
+    "udp_socket",
+    "resolve",
+    "local_address_towards",
+]
 
 #: The default host every socket binds.
 LOOPBACK = "127.0.0.1"
@@ -90,6 +97,39 @@ def resolve(addr: tuple) -> tuple[str, int]:
     except OSError as exc:
         raise RigError(f"cannot resolve host {host!r} of {format_address(addr)}: {exc}") from None
     return ip, int(port)
+
+
+def local_address_towards(peer: tuple) -> str:
+    """The local IPv4 address the routing table sends ``peer``'s packets from.
+
+    A client socket bound to ``127.0.0.1`` cannot reach a host on another
+    network (``sendto`` fails), and one bound to ``0.0.0.0`` listens on every
+    interface; a client on a rig binds the one interface its peer is on. The
+    address is found with a ``connect`` of a scratch UDP socket, which only
+    consults the routing table and sends nothing.
+
+    Parameters
+    ----------
+    peer : tuple
+        ``(host, port)`` of the peer.
+
+    Returns
+    -------
+    str
+        ``"127.0.0.1"`` for a peer on loopback.
+
+    Raises
+    ------
+    RigError
+        If the host does not resolve or no route leads to it.
+    """
+    ip, port = resolve(peer)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect((ip, port or 9))
+        except OSError as exc:
+            raise RigError(f"no route to {format_address(peer)}: {exc}") from None
+        return s.getsockname()[0]
 
 
 def udp_socket(bind: tuple, what: str, rcvbuf: int | None = None) -> socket.socket:

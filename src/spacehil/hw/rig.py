@@ -176,7 +176,7 @@ def make_driver(
     rsi_bind=None,
     netft=None,
     *,
-    netft_bind=f"{LOOPBACK}:0",
+    netft_bind=None,
     calibration=None,
     open_timeout_s: float = 0.5,
     bias_on_open: bool = False,
@@ -194,8 +194,9 @@ def make_driver(
         ``HOST:PORT`` the RSI driver listens on (default ``127.0.0.1:59152``).
     netft : str or tuple, optional
         The Net F/T's ``HOST:PORT`` (default ``127.0.0.1:49152``).
-    netft_bind : str or tuple
-        Local ``HOST:PORT`` of the Net F/T client.
+    netft_bind : str or tuple, optional
+        Local ``HOST:PORT`` of the Net F/T client (default: a free port on the
+        interface the route to the sensor takes; ``127.0.0.1`` on loopback).
     calibration : NetFtCalibration, str or pathlib.Path, optional
         Counts per unit, or a ``netftapi2.xml``.
     open_timeout_s : float

@@ -213,12 +213,19 @@ def rig_driver(scenario: Scenario, rsi_bind: str | None, netft: str | None, **op
     Raises
     ------
     spacehil.errors.ConfigError
-        When an address is not ``HOST:PORT`` with a port in 0..65535.
+        When an address is not ``HOST:PORT`` with a port in 0..65535 (the
+        message names the command line's option).
     """
     from ..hw.rig import make_driver
 
-    rsi = parse_address(rsi_bind) if rsi_bind else None
-    ft = parse_address(netft) if netft else None
+    try:
+        rsi = parse_address(rsi_bind) if rsi_bind else None
+    except ConfigError as exc:
+        raise ConfigError(f"--rsi-bind: {exc}") from None
+    try:
+        ft = parse_address(netft) if netft else None
+    except ConfigError as exc:
+        raise ConfigError(f"--netft: {exc}") from None
     return make_driver(scenario, rsi_bind=rsi, netft=ft, **options)
 
 
