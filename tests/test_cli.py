@@ -255,6 +255,7 @@ def test_help_texts_keep_their_units(command, text):
     "args, named",
     [
         (["--netft-bind", "nonsense"], "--netft-bind"),
+        (["--rsi-peer", "10.0.0.2"], "--rsi-peer"),
         (["--rsi-bind", "127.0.0.1:70000"], "--rsi-bind"),
         (["--netft", "127.0.0.1:http"], "--netft"),
     ],

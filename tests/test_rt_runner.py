@@ -248,6 +248,9 @@ def test_the_rig_driver_is_built_from_the_addresses_given(wall):
     assert drv.rsi.address is None and repr(drv.netft) == "NetFtDriver(127.0.0.1:49001)"
     assert repr(rig_driver(wall, None, None).netft) == "NetFtDriver(127.0.0.1:49152)"
     assert drv.cycle_s == pytest.approx(0.004)  # the RSI cycle: the scenario's, else 4 ms
+    # the options of `spacehil hil --rsi-peer/--netft-bind` reach the drivers
+    drv = rig_driver(wall, None, None, peer="10.0.0.2:0", netft_bind="127.0.0.1:0")
+    assert drv.rsi.config.peer == "10.0.0.2:0" and drv.netft._bind_cfg == ("127.0.0.1", 0)
 
 
 def test_a_measurement_record_is_what_the_driver_fills(wall):

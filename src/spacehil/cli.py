@@ -840,12 +840,15 @@ def hil(
         if strategy is not None:
             sc = sc.with_updates(strategy=strategy)
         if rsi_bind or netft or rsi_peer or netft_bind:
-            options = {"peer": rsi_peer} if rsi_peer else {}
-            if netft_bind:
-                try:
-                    options["netft_bind"] = parse_address(netft_bind)
-                except ConfigError as exc:
-                    raise ConfigError(f"--netft-bind: {exc}") from None
+            options = {}
+            for option, key, value in (("--rsi-peer", "peer", rsi_peer),
+                                       ("--netft-bind", "netft_bind", netft_bind)):  # fmt: skip
+                if value:
+                    try:
+                        host, p = parse_address(value)
+                    except ConfigError as exc:
+                        raise ConfigError(f"{option}: {exc}") from None
+                    options[key] = f"{host}:{p}"
             driver = rig_driver(sc, rsi_bind, netft, **options)
         else:
             driver = SimDriver(sc, pacing=pacing, cycle_s=cycle, lockstep=lockstep)
