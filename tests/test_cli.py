@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import socket
 from pathlib import Path
 
 import numpy as np
@@ -266,3 +267,20 @@ def test_hil_s_rig_addresses_are_checked_before_any_socket(tmp_path, args, named
     assert result.exit_code == 2, f"exit code {result.exit_code}: {result.output}"
     assert named in _flat(result.output), result.output
     assert not out.exists(), "nothing may be written for a bad address"
+
+
+def test_hil_against_a_silent_sensor_stops_with_a_clear_error(tmp_path):
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    silent.bind(("127.0.0.1", 0))  # takes the start request, never answers
+    try:
+        host, port = silent.getsockname()
+        result = CliRunner().invoke(
+            app, ["hil", str(VW), "--out", str(tmp_path / "hil"), "--no-realtime",
+                  "--rsi-bind", "127.0.0.1:0", "--netft", f"{host}:{port}"],
+        )  # fmt: skip
+    finally:
+        silent.close()
+    assert result.exit_code == 3, f"exit code {result.exit_code}: {result.output}"
+    msg = _flat(result.output)
+    assert "RigUnreachableError" in msg and f"{host}:{port}" in msg, result.output
+    assert isinstance(result.exception, SystemExit), result.exception  # a clean exit, no traceback

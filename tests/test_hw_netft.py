@@ -6,6 +6,7 @@ timeout and every loop a bound. No timing is asserted.
 
 from __future__ import annotations
 
+import re
 import socket
 import threading
 import time
@@ -231,9 +232,12 @@ def test_unreachable_sensor_names_the_address():
     try:
         host, port = silent.getsockname()
         drv = NetFtDriver(sensor=f"{host}:{port}", open_timeout_s=0.2)
-        with pytest.raises(RigUnreachableError, match=f"{host}:{port}"):
+        with pytest.raises(RigUnreachableError, match=f"{host}:{port}") as err:
             drv.open()
         assert drv.address is None
+        # the local address it was sent from, as bound (the OS's port, not the 0 asked for)
+        local = re.search(r"reach it from 127\.0\.0\.1:(\d+)\?", str(err.value))
+        assert local and int(local.group(1)) > 0, str(err.value)
         silent.settimeout(1.0)
         assert decode_request(silent.recvfrom(64)[0]) == (CMD_START, 0)
     finally:

@@ -831,6 +831,7 @@ def hil(
     With --live, the page at http://127.0.0.1:8050/ shows the run and can stop it.
     """
     from .config import load_scenario
+    from .hw.errors import RigError
     from .rt.runner import parse_address, rig_driver, run_hil
     from .rt.simdriver import SimDriver
 
@@ -865,6 +866,9 @@ def hil(
         raise typer.Exit(2) from None
     except RunFault as exc:
         err_console.print(f"[red]RunFault:[/red] {exc}")
+        raise typer.Exit(3) from None
+    except RigError as exc:  # the rig could not be opened (nothing was commanded)
+        err_console.print(f"[red]{type(exc).__name__}:[/red] {escape(str(exc))}")
         raise typer.Exit(3) from None
     finally:
         _close_live(page, live_hold)

@@ -585,12 +585,13 @@ class NetFtDriver:
             if self._any:
                 break
         if not self._any:
+            local = sock.getsockname()
             sock.close()
             self._sock = None
             raise RigUnreachableError(
                 f"ATI Net F/T at {format_address(self._sensor)}: no RDT record within "
                 f"{self.open_timeout_s:g} s after the start request (is the sensor at that "
-                f"address, powered, and does UDP reach it from {format_address(self._bind)}?)"
+                f"address, powered, and does UDP reach it from {format_address(local)}?)"
             )
         if self.bias_on_open:
             self.bias()
