@@ -21,7 +21,12 @@ strategy's own error with the noise's work taken out), the rms of the noise's
 *impulse* ``sum n_k T / mu`` for contrast (it does not predict the error), and
 the floor ``sigma T sqrt(sum v_k^2) / (mu v)`` of one contact: the noise's
 projection on the contact's velocity, which is also what any estimate of the
-contact's dissipation from that contact's samples is left with.
+contact's dissipation from that contact's samples is left with. Last, the
+exposure outside the rig's contact: the ``sum v_k^2`` of the rendered ticks
+where the facility's true force is zero, over that of the ticks where it is
+not. Those ticks hold no contact (at most the sensor lag's tail of it), so
+a window that dropped them all without bias would take the floor down by
+``1 - 1/sqrt(1 + share)`` at most.
 """
 
 from __future__ import annotations
@@ -52,8 +57,9 @@ def sensor_lag(x: np.ndarray, tau: float, dt: float) -> np.ndarray:
     return y
 
 
-def collision_errors(res, margin: int = 80) -> list[tuple[float, float, float, float]]:
-    """Per collision: (own rebound error, noise-work prediction, noise impulse, floor) / v0.
+def collision_errors(res, margin: int = 80) -> list[tuple[float, float, float, float, float]]:
+    """Per collision: (own rebound error, noise-work prediction, noise impulse, floor) / v0,
+    and the exposure outside the rig's contact (a fraction of the contact's ``sum v^2``).
 
     ``res`` is a :class:`spacehil.runner.RunResult` of a central 1-D scenario
     run with ``truth=True``.
@@ -69,6 +75,7 @@ def collision_errors(res, margin: int = 80) -> list[tuple[float, float, float, f
     noise = _col(log, "mea_Fx_N") - lagged
     v_des = _col(log, "des_vx_mps")
     rendered = _col(log, "comp_Fx_N") != 0.0
+    rig = _col(log, "true_Fx_N") != 0.0
     out = []
     truth = res.summary["truth"]["collisions"]
     for n, (c, t) in enumerate(zip(res.summary["collisions"], truth, strict=False)):
@@ -81,12 +88,15 @@ def collision_errors(res, margin: int = 80) -> list[tuple[float, float, float, f
         work = float(np.sum((noise[i0:i1] * v_des[i0:i1])[on])) * dt
         impulse = float(np.sum(noise[i0:i1][on])) * dt
         floor = sc.sensor.noise_force_N * dt * float(np.sqrt(np.sum(v_des[i0:i1][on] ** 2)))
+        v2, touch = v_des[i0:i1] ** 2, rig[i0:i1]
+        outside = float(np.sum(v2[on & ~touch]) / np.sum(v2[touch]))
         out.append(
             (
                 (v_after - e_n * v_before) / v0,
                 -work / (mu * v_after) / v0,
                 impulse / mu / v0,
                 floor / (mu * v_after) / v0,
+                outside,
             )
         )
     return out
@@ -119,6 +129,12 @@ def main() -> None:
         f" correlation {np.corrcoef(a[:, 0], a[:, 1])[0, 1]:.3f}, residual rms "
         f"{rms(a[:, 0] - a[:, 1]):.5f}; noise impulse rms {rms(a[:, 2]):.5f}, correlation "
         f"{np.corrcoef(a[:, 0], a[:, 2])[0, 1]:+.3f}; one contact's floor {np.mean(a[:, 3]):.5f}"
+    )
+    share = float(np.mean(a[:, 4]))
+    print(
+        f"rendered outside the rig's contact: +{share:.1%} of the contact's sum v^2 (mean); "
+        f"a window without them, unbiased, would lower the floor by at most "
+        f"{1.0 - 1.0 / np.sqrt(1.0 + share):.1%}"
     )
 
 

@@ -181,7 +181,9 @@ def test_with_the_noise_what_is_left_of_each_rebound_error_is_the_noises_work():
         rows += nw.collision_errors(res)
     a = np.array(rows)
     assert len(a) >= 10, len(a)
-    own, work, impulse, floor = a.T
+    own, work, impulse, floor, outside = a.T
+    # hifi's window: the sensor lag's tail and the margins, some tenth of the contact's sum v^2
+    assert 0.03 < np.mean(outside) < 0.3, outside
     rms = lambda x: float(np.sqrt(np.mean(x**2)))  # noqa: E731
     assert 0.5 < rms(own) / np.mean(floor) < 2.0, (rms(own), np.mean(floor))
     assert np.corrcoef(own, work)[0, 1] > 0.85, np.corrcoef(own, work)
