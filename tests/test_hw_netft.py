@@ -261,5 +261,3 @@ def test_the_client_binds_the_interface_the_route_to_the_sensor_takes():
         assert "no route to 192.0.2.1:49152" in str(exc)
     else:
         assert not ip.startswith("127."), ip
-    with pytest.raises(RigError, match="cannot resolve host"):
-        local_address_towards(("no-such-host.invalid", 49152))

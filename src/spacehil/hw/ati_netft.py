@@ -476,8 +476,7 @@ class NetFtDriver:
             calibration = NetFtCalibration.from_xml(calibration)
         self.calibration = calibration
         self._sensor = parse_address(sensor)
-        self._bind_cfg = None if bind is None else parse_address(bind)
-        self._bind = self._bind_cfg  # the local address in use (chosen at open when not given)
+        self._bind_cfg = None if bind is None else parse_address(bind)  # None: chosen at open
         self.open_timeout_s = float(open_timeout_s)
         self.tick_s = float(tick_s)
         self.cycle_s = float(cycle_s)
@@ -558,8 +557,8 @@ class NetFtDriver:
             return
         self._reset()
         self._sensor_ip = resolve(self._sensor)
-        self._bind = self._bind_cfg or (local_address_towards(self._sensor_ip), 0)
-        sock = udp_socket(self._bind, "ATI Net F/T driver", rcvbuf=1 << 18)
+        bind = self._bind_cfg or (local_address_towards(self._sensor_ip), 0)
+        sock = udp_socket(bind, "ATI Net F/T driver", rcvbuf=1 << 18)
         sock.setblocking(False)
         self._ts = False
         if self._want_ts and self._anc:
