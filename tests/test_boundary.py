@@ -4,7 +4,7 @@
   ``spacehil.facility`` (parsed imports, absolute and relative).
 * The controller's model record does not change when only the facility's
   truth changes (contact stiffness, damping and geometry, robot and rail
-  delays and lags): nothing of it reaches the controller (SPEC §8).
+  delays and lags): nothing of it reaches the controller.
 * One controller path: a run through the compiled simulated tick and the
   same run driven from Python step by step through ``facility.read``,
   ``controller_tick`` and ``facility.write`` give bit-identical logs.

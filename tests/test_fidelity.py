@@ -1,4 +1,4 @@
-"""Fidelity against the ground truth (SPEC §7): the figures, the physics they must show,
+"""Fidelity against the ground truth: the figures, the physics they must show,
 and the scenarios shipped for them.
 
 The physics: with no delay, no lag and no noise the loop of ``none`` reproduces the

@@ -7,8 +7,8 @@ and its parameters do not change when the facility's truth does. Physics:
 wave variables stay passive at a long delay; the tank never goes below zero;
 ``krenn`` with exact estimates renders the rebound closer to the ground
 truth than ``none``; ``smith_force`` and ``pos_predict`` do better than
-``none`` at the default delay, also with their estimates off (SPEC §8: by
-±1 ms and ±20 %).
+``none`` at the default delay, also with their estimates off (by ±1 ms and
+±20 %, as the fidelity issue asks).
 """
 
 from __future__ import annotations
@@ -213,7 +213,7 @@ def test_rival_does_better_than_none_at_the_default_delay(name, wall_truth):
     ],
 )
 def test_rival_with_its_estimates_off_still_beats_none(name, off, wall_truth):
-    """SPEC §8: estimates that default to datasheet values are also tested wrong,
+    """Estimates that default to datasheet values are also tested wrong,
     delays by ±1 ms, a stiffness by ±20 % (of the true 70 N/mm)."""
     sc, truth = wall_truth
     kw = {f"compensation.{name}.{k}": v for k, v in off.items()}

@@ -1,6 +1,6 @@
 """The paper's Section 4 on the simulated testbed, every strategy beside the ground truth.
 
-Golden behaviour from the paper (and SPEC §6), at the default delays
+Golden behaviour from the paper, at the default delays
 (4 ms + 8 ms robot, 2 ms sensor) with force noise on.
 """
 

@@ -6,7 +6,7 @@ behind a driver) fills a :data:`Measurement`; the controller
 (:func:`spacehil.controller.controller_tick`) reads it and its own state, and
 fills a :data:`Command`, which the facility executes. The controller never
 sees anything else of the facility: not its true tool pose, delays, lags,
-stiffness or damping (SPEC §8).
+stiffness or damping.
 
 Status bits of :data:`Measurement` (``status``): :data:`ROBOT_VALID` (the
 joint and rail positions are this sample's), :data:`RATES_VALID` (the robot

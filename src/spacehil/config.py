@@ -8,7 +8,7 @@ unknown fields. Units are SI and appear in the field names (``_m``, ``_s``,
 
 Unit conversions from the paper: 1 N/mm = 1000 N/m; 1 Ns/mm = 1000 Ns/m.
 
-Frames (SPEC §2): ``lab`` (the paper's O_base), ``target_com``,
+Frames: ``lab`` (the paper's O_base), ``target_com``,
 ``service_com``, ``sensor`` (on the target side, O_S / O_fs), ``ee`` (the
 robot flange, O_IE) and ``tool`` (the tip of the servicer's collision rod, the
 contact point O_p).

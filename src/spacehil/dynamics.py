@@ -25,7 +25,7 @@ Eq. 5-6 (wrench moved to the CoM): ``F_C = R F_s``,
 sensor origin (the paper words it the other way round; this is the sign that
 makes the moment about the CoM right).
 
-Contact wrench convention (SPEC §2): ``(F_s, M_s)`` is the wrench the servicing
+Contact wrench convention: ``(F_s, M_s)`` is the wrench the servicing
 side exerts ON the target side, expressed in the sensor frame and taken about
 the sensor origin. The target receives it; the servicer receives the opposite
 wrench. Both are applied as the same wrench about the same point, so the

@@ -1,4 +1,4 @@
-"""Collisions and their figures of merit (SPEC §6).
+"""Collisions and their figures of merit.
 
 A *collision* of a rendered run is a contiguous interval of contact as the
 loop's gate saw it: ``||F_mea||`` rose above ``force_on`` and the interval
@@ -25,7 +25,7 @@ The ground truth's collisions come from exact contact events
 (:mod:`spacehil.truth`) and get the same ``cov``/``cof``. A collision still open
 at the end of a run is not reported.
 
-**Fidelity** (SPEC §7): how far the rendered run is from the ground truth,
+**Fidelity**: how far the rendered run is from the ground truth,
 collision by collision, the n-th rendered collision against the n-th of the
 truth (:func:`fidelity_table`), and over the run (:func:`fidelity_summary`).
 Per collision:

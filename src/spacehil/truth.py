@@ -1,4 +1,4 @@
-"""Ground truth: what would happen in space (SPEC §7).
+"""Ground truth: what would happen in space.
 
 The same two satellites and the same contact law as the testbed, with no
 robot, no sensor and no delay, integrated by scipy's adaptive ``solve_ivp``

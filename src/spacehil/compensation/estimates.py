@@ -1,6 +1,6 @@
 """Config fields shared by the strategies that need estimates of the rig.
 
-A strategy never reads the facility (SPEC §8): what it must know of the rig
+A strategy never reads the facility (:mod:`spacehil.boundary`): what it must know of the rig
 it is told in its own config section, with datasheet-like defaults (4 ms
 robot transport delay, 8 ms servo lag, 2 ms sensor lag, a 50 N/mm stiffness
 prior), and the tests run it with those estimates wrong. These two mixins

@@ -93,7 +93,7 @@ class IdentificationConfig(SectionModel):
     method: Literal["sage_husa", "rls"] = "sage_husa"
     increment_ticks: Annotated[int, Field(ge=1, le=MAX_INCREMENT_TICKS)] = 20
     forgetting_factor: Annotated[float, Field(ge=0.95, le=0.995)] = Field(
-        0.98, description="Sage-Husa forgetting factor b of the adaptive noise (SPEC: 0.95-0.995)"
+        0.98, description="Sage-Husa forgetting factor b of the adaptive noise (0.95-0.995)"
     )
     rls_forgetting_factor: Annotated[float, Field(gt=0.9, le=1.0)] = Field(
         0.999, description="lambda of the recursive least squares (method = 'rls')"
@@ -190,7 +190,7 @@ def params(sc, cfg: IdentificationConfig) -> dict:
 
     The defaults of the replica lag and delay come from the sensor's
     datasheet values (``sensor.time_constant_s``, ``sensor.transport_delay_s``),
-    as SPEC §8 allows; nothing comes from the contact.
+    as the boundary rule (:mod:`spacehil.boundary`) allows; nothing comes from the contact.
 
     Parameters
     ----------

@@ -63,7 +63,7 @@ moment (Eq. 14) ``M_a = r_fsp x F_a`` with ``r_fsp`` the model's contact
 point; compensated wrench (Eq. 15) ``F_comp = F_s + F_a``,
 ``M_comp = M_s + M_a``.
 
-Contact gating (SPEC §4): observer and controller act only in contact;
+Contact gating (the paper leaves it open): observer and controller act only in contact;
 outside, ``F_ek = F_a = 0``. The observer starts from ``E(0) = 0`` at every
 contact start: every contact must be passive by itself.
 

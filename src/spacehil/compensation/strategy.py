@@ -26,7 +26,7 @@ shape the command (position-side compensation): ``d.cmd_lead_s`` [s] asks
 for the model's relative pose extrapolated that far ahead with its twist
 (``p + lead v``, ``exp(lead omega) R``), ``d.cmd_dp`` [m] (sensor frame)
 for a further shift; both 0 (the default) command the model's pose as it is. It sees
-what a real controller sees and nothing of the facility (SPEC §8).
+what a real controller sees and nothing of the facility (:mod:`spacehil.boundary`).
 
 Built-in strategies are listed in :mod:`spacehil.compensation.dispatch` (one
 line each, so numba's cache serves them); a plug-in registered at run time

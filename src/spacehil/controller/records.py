@@ -5,7 +5,7 @@ contact gate, compensation, free-floating dynamics, command. Its model record
 holds what such a controller knows - the satellites it simulates, the robot's
 calibrated geometry, its limits, its strategy's parameters - and its data
 record its own state. Nothing of the facility's truth (delays, servo lag,
-contact stiffness, damping or geometry) is in either (SPEC §8): a test checks
+contact stiffness, damping or geometry) is in either (:mod:`spacehil.boundary`): a test checks
 that changing those leaves the controller's model bit-identical.
 
 The records are composed of the tables below plus every registered
@@ -190,7 +190,7 @@ def build_controller(sc):
 
     Reads the satellites, the robot's calibrated geometry and limits, the
     gate and safety limits, the strategy and its sections; never the
-    facility's delays, lags or contact (SPEC §8).
+    facility's delays, lags or contact (:mod:`spacehil.boundary`).
 
     Parameters
     ----------

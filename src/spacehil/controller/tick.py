@@ -1,4 +1,4 @@
-"""The controller's sample: a :data:`Measurement` in, a :data:`Command` out (SPEC §3).
+"""The controller's sample: a :data:`Measurement` in, a :data:`Command` out.
 
 One tick ``k`` (time ``t = k T``), in the order it runs:
 
@@ -22,7 +22,7 @@ One tick ``k`` (time ``t = k T``), in the order it runs:
    (:mod:`spacehil.controller.command`).
 
 It reads only the measurement and its own records: nothing of the facility
-(SPEC §8). Every kernel here is numba-compiled and real-time safe: it works on
+(:mod:`spacehil.boundary`). Every kernel here is numba-compiled and real-time safe: it works on
 preallocated records and allocates nothing. :func:`controller_tick` is the
 entry a real-time runner calls; the simulated testbed
 (:mod:`spacehil.loop`) calls the same code, inlined.

@@ -24,7 +24,7 @@ Penetration ``p = -(x_tip - c) . n`` (> 0 inside the face), rate
     f_n = k p + Step(p, 0, 0, p_max, c) dp/dt      for p > 0, else 0
 
 The force on the servicer's tip is ``+f_n n``; the sensor wrench (servicer ON
-target, SPEC §2) is ``F_s = -f_n n`` and its moment about the sensor origin is
+target, :mod:`spacehil.dynamics`) is ``F_s = -f_n n`` and its moment about the sensor origin is
 ``M_s = x_tip x F_s`` (the tip is the contact point; Eq. 14 uses the same arm).
 
 The virtual wall of the paper's Section 4.1 is two parallel faces facing each

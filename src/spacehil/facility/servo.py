@@ -1,6 +1,6 @@
 """How the real robot and rail follow their commands (the simulated facility's step 1).
 
-Robot and rail response (SPEC §4; the paper gives none): a transport delay of
+Robot and rail response (the paper gives none): a transport delay of
 ``d`` ticks (ring buffer of commands), then per axis a first-order servo lag
 with time constant ``tau``, limited in speed and acceleration::
 

@@ -1,7 +1,7 @@
 """ATI Net F/T driver: the sensor's raw data transfer (RDT) over UDP.
 
-The protocol (SPEC §9)
-----------------------
+The protocol
+------------
 The sensor listens on UDP port 49152. A request is 8 bytes, ``'>HHI'``:
 header ``0x1234``, a command, a sample count (0: endless). Commands:
 ``0x0002`` start real-time streaming, ``0x0000`` stop, ``0x0042`` software

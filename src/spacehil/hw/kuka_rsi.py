@@ -1,7 +1,7 @@
 """KUKA RSI (Ethernet) driver: the PC side of the robot controller's UDP exchange.
 
-The protocol (SPEC §9)
-----------------------
+The protocol
+------------
 RSI over Ethernet is UDP, and the **robot controller is the client**: every
 interpolation cycle (4 ms with ``IPO_FAST``, 12 ms with ``IPO``) it sends one
 ``<Rob Type="KUKA">`` document to the PC and waits for the answer::

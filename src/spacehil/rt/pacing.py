@@ -3,10 +3,10 @@
 Clock-paced loop (a driver that does not set the clock): deadline ``i`` is
 ``t0 + i P`` on ``time.perf_counter_ns`` (absolute, never re-based, so
 lateness does not accumulate); :func:`wait_until` sleeps until
-``spin_margin`` before the deadline and busy-waits the rest (SPEC §9 on this
-kind of VM: plain sleep p50 100 µs late, sleep to -200 µs then spin p50
-0.2 µs). A cycle that starts after its deadline runs at once (catch-up), so
-controller time stays on the wall clock.
+``spin_margin`` before the deadline and busy-waits the rest (measured on this
+kind of VM when the project was specified: plain sleep p50 100 µs late,
+sleep to -200 µs then spin p50 0.2 µs). A cycle that starts after its
+deadline runs at once (catch-up), so controller time stays on the wall clock.
 
 :class:`RealtimeSetup` asks the OS, each where it allows it, for what a
 real-time loop wants, and undoes it afterwards:
@@ -46,7 +46,7 @@ __all__ = [
     "RealtimeSetup",
 ]
 
-#: Default busy-wait tail before a deadline [ns] (SPEC §9: 200 µs on this VM).
+#: Default busy-wait tail before a deadline [ns] (200 µs on this kind of VM).
 DEFAULT_SPIN_MARGIN_NS = 200_000
 
 _MCL_CURRENT = 1

@@ -6,7 +6,7 @@ the virtual satellites have already left; and the sensor is late (its lag
 and delay), so the force the dynamics gets belongs to an even older position.
 ``hifi`` attacks both, so that what is left is their product:
 
-1. **Position side: the robot is commanded ahead** (SPEC §7.1). The robot's
+1. **Position side: the robot is commanded ahead**. The robot's
    axes follow ``u(t - tau_d)`` through a first-order lag ``tau_s``; for them
    to be where the model is, ``q(t) = x(t)``, the command must be
    ``u(t) = x(t + tau_d) + tau_s x'(t + tau_d)``, to second order
@@ -53,7 +53,7 @@ and delay), so the force the dynamics gets belongs to an even older position.
 The moment gets ``r x dF`` (Eq. 14) with ``r`` the model's contact point.
 Out of contact the wrench is zero (gated, as every strategy but ``none``).
 It sees only the measured joints and wrench, its own state and its config
-(SPEC §8). Real-time safe, called every tick.
+(:mod:`spacehil.boundary`). Real-time safe, called every tick.
 """
 
 from __future__ import annotations
@@ -588,7 +588,7 @@ STRATEGY = Strategy(
     code=CODE,
     step=step,
     summary="robot commanded ahead + measured force corrected by the identified model",
-    equations="Eq. 10 (sensor replica), 14, 16-22; SPEC 7.1",
+    equations="Eq. 10 (sensor replica), 14, 16-22; the robot led by its delay and lag",
     identifies=True,
     blocks=("identification",),
     config=HifiConfig,
