@@ -400,6 +400,26 @@ def test_fidelity_file_is_what_the_code_measures(monkeypatch):
         ), name
 
 
+def test_contested_cell_with_the_noise_off_is_each_strategys_bias(monkeypatch):
+    """soft_wall at 22 ms with the sensor's noise off: what is left is each strategy's bias.
+
+    ``hifi``'s is under a tenth of ``tdpn2port``'s, whose filed 0.0019 (with the
+    noise) is therefore its bias offset by the draw; the README's figures.
+    """
+    monkeypatch.chdir(DOCS.parent)
+    ft = load_script("docs/fidelity_table.py")
+    quiet = {"sensor.noise_force_N": 0.0, "sensor.noise_moment_Nm": 0.0}
+    ours, truth = ft.cell("soft_wall", "hifi", 0.022, True, **quiet)
+    rival, _ = ft.cell("soft_wall", "tdpn2port", 0.022, truth, **quiet)
+    filed = json.loads((DOCS / "fidelity.json").read_text())["soft_wall"]["tdpn2port"]["0.022"]
+    a, b = ours["max_abs_cov_error"], rival["max_abs_cov_error"]
+    assert ours["n_compared"] == ours["n_expected"] == 6 and rival["n_compared"] == 4
+    assert a < 0.1 * b and b > 2 * filed["max_abs_cov_error"], (a, b)
+    flat = " ".join((DOCS.parent / "README.md").read_text().split())
+    assert f"`hifi` is {a:.4f} and `tdpn2port` {b:.4f}" in flat
+    assert f"a bias of {b:.4f} that this seed's noise happened to offset" in flat
+
+
 def test_readme_over_noise_draws_is_the_measured_file():
     """The README's "over noise draws" table, its accuracy figures and the table of
     ``hifi``'s medians over seeds 1-12 are ``docs/best_over_seeds.json``'s, and the
