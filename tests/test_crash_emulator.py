@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 import spacehil
-from netutil import free_udp_pair
+from netutil import free_udp_port
 from spacehil.hw.emulator import RigEmulator
 from spacehil.rt.log import LOG_NAME, read_log
 
@@ -52,9 +52,12 @@ def _wait(cond, timeout_s: float, what: str, proc=None) -> None:
 
 def test_kill_9_of_the_runner_against_the_emulator(tmp_path):
     sc = spacehil.load_scenario(SCENARIO, strategy="paper")
-    port = free_udp_pair()
-    rsi, ft = f"127.0.0.1:{port}", f"127.0.0.1:{port + 1}"
-    emu = RigEmulator(sc, rsi_peer=rsi, netft_bind=ft, cycle_s=0.004, timeout_cycles=100)
+    rsi = f"127.0.0.1:{free_udp_port()}"  # the child binds it: a number it must be told
+    emu = RigEmulator(sc, rsi_peer=rsi, netft_bind="127.0.0.1:0", cycle_s=0.004,
+                      timeout_cycles=100)  # fmt: skip
+    emu.bind()  # the emulated sensor's port, OS-assigned, before the child is told it
+    host, port = emu.netft_address
+    ft = f"{host}:{port}"
     out = tmp_path / "hil"
     cmd = [sys.executable, "-m", "spacehil.cli", "hil", str(SCENARIO), "--strategy", "paper",
            "--rsi-bind", rsi, "--netft", ft, "--duration", "60", "--out", str(out),

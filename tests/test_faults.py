@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 
 import spacehil
-from netutil import free_udp_pair
 from spacehil.config import scenario_from_dict
 from spacehil.errors import ConfigError
 from spacehil.faults.inject import NAN_STATUS, EmulatorFaults, SimFaults
@@ -258,6 +257,20 @@ def test_the_faults_command_refuses_a_bad_severity(tmp_path, value):
         run_matrix(SCENARIO, tmp_path, kinds=("motion_unreachable",), severities=(0,))
 
 
+@pytest.mark.parametrize("value", ["-1", "65535"])
+def test_the_faults_command_refuses_a_bad_port_before_any_case(tmp_path, value):
+    from typer.testing import CliRunner
+
+    from spacehil.cli import app
+
+    args = ["faults", str(SCENARIO), "--out", str(tmp_path), "--kinds", "sensor_nan"]
+    res = CliRunner().invoke(app, [*args, "--port", value])
+    assert res.exit_code == 2, res.output
+    flat = " ".join(res.output.split())
+    assert "port (--port): must be 0 (OS-assigned ports)" in flat, res.output
+    assert "Traceback" not in res.output and not (tmp_path / "faults.json").exists()
+
+
 # -- the matrix ---------------------------------------------------------------------
 
 SUBSET = [
@@ -270,11 +283,10 @@ SUBSET = [
 
 
 def test_a_matrix_subset_meets_the_bar_and_the_schema(tmp_path):
-    port = free_udp_pair()
     rows = []
     for kind, sev, strat in SUBSET:
         rows += run_matrix(SCENARIO, tmp_path / kind, kinds=(kind,), severities=(sev,),
-                           strategies=(strat,), port=port)  # fmt: skip
+                           strategies=(strat,))  # fmt: skip
     doc = json.loads((tmp_path / SUBSET[-1][0] / "faults.json").read_text())
     assert set(doc) >= {"scenario", "rows", "failures", "severity_table", "wall_s"}
     assert doc["rows"] == json.loads(json.dumps(rows[-1:], default=str))

@@ -12,16 +12,26 @@ printed (``pytest -s``), never asserted; every wait is bounded.
 from __future__ import annotations
 
 import math
+import socket
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+import spacehil.hw.rig
 from spacehil.boundary import ROBOT_VALID, Command, Measurement
 from spacehil.config import load_scenario
+from spacehil.errors import ConfigError
 from spacehil.facility import sim as fsim
 from spacehil.hw.ati_netft import NetFtDriver
-from spacehil.hw.emulator import RigEmulator, kuka_abc_deg, rsi_robot_delay, rsi_robot_start
+from spacehil.hw.emulator import (
+    RigEmulator,
+    emulated_rig,
+    kuka_abc_deg,
+    rsi_robot_delay,
+    rsi_robot_start,
+)
+from spacehil.hw.errors import RigError
 from spacehil.hw.kuka_rsi import RsiConfig, RsiDriver
 from spacehil.hw.rig import RigDriver
 from spacehil.logcols import n_columns
@@ -230,6 +240,71 @@ def test_emulated_controller_times_out_without_answers(scenario):
     cnt = emu.counters()
     assert emu.state == "timeout"
     assert cnt["consecutive_missed"] == 15
+
+
+def _free(address) -> bool:
+    """Whether a UDP ``(host, port)`` can be bound again (nothing holds it)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(address)
+        except OSError:
+            return False
+    return True
+
+
+def test_emulated_rig_wires_os_assigned_ports_and_exchanges(scenario):
+    emu, rig = emulated_rig(scenario, cycle_s=0.004, open_timeout_s=2.0)
+    emu2, rig2 = emulated_rig(scenario)  # a second one at once: ports of its own
+    held = [rig.rsi.address, emu.netft_address, rig2.rsi.address, emu2.netft_address]
+    ok_n = 0
+    try:
+        assert all(a[0] == "127.0.0.1" and a[1] > 0 for a in held) and len(set(held)) == 4
+        assert emu.rsi_peer == rig.rsi.address and rig.netft.sensor == emu.netft_address
+        assert not any(_free(a) for a in held)  # bound on return, not merely chosen
+        emu.start(duration_s=3.0)
+        rig.open()  # the RSI side is open already: opening it again keeps its socket
+        assert rig.rsi.address == held[0]
+        meas, cmd = Measurement(), Command()
+        for _ in range(60):
+            if rig.read(meas.arr[0], 0.5):
+                ok_n += 1
+                cmd.arr[0]["q"][:] = meas.arr[0]["q"]
+                rig.write(cmd.arr[0])
+        with pytest.raises(RigError, match="rsi_peer"):
+            emu.rsi_peer = "127.0.0.1:1"
+    finally:
+        rig.close()
+        emu.stop()
+        rig2.close()
+        emu2.stop()  # never started: its sockets are closed all the same
+    assert ok_n >= 50, ok_n
+    assert all(_free(a) for a in held)
+
+
+def test_emulated_rig_refuses_a_bad_port_and_leaves_nothing_bound(scenario, monkeypatch):
+    for bad in (-1, 65535, 1.5, True, "59152"):
+        with pytest.raises(
+            ConfigError, match=r"^port: must be 0 \(OS-assigned ports\) or 1\.\.65534"
+        ):
+            emulated_rig(scenario, port=bad)
+    emu, rig = emulated_rig(scenario, port=59152)  # a fixed port: nothing bound yet
+    assert emu.netft_address is None and rig.rsi.address is None
+    assert emu.rsi_peer == ("127.0.0.1", 59152) and rig.netft.sensor == ("127.0.0.1", 59153)
+    bound = []
+    real_bind = RigEmulator.bind
+
+    def bind(self):
+        real_bind(self)
+        bound.append(self)
+
+    def refuse(*a, **k):
+        raise RuntimeError("no driver (a test)")
+
+    monkeypatch.setattr(RigEmulator, "bind", bind)
+    monkeypatch.setattr(spacehil.hw.rig, "make_driver", refuse)
+    with pytest.raises(RuntimeError, match="no driver"):
+        emulated_rig(scenario)
+    assert len(bound) == 1 and bound[0].netft_address is None  # closed again
 
 
 def test_kuka_abc_and_bad_arguments(scenario):

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from netutil import free_udp_port
 from spacehil.live import ring as R
 from spacehil.logcols import col, n_columns
 from spacehil.rt.log import read_log
@@ -594,17 +595,9 @@ def test_a_safety_stop_shows_its_reason(browser, tmp_path):
     assert s["safety_stop"] and s["realtime"]["safety_stop_code"] == "SAFETY_FORCE", s["status"]
 
 
-def _free_udp_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_emulate_live_shows_the_emulated_rig_and_its_stop_ends_it(tmp_path):
     cmd = [sys.executable, "-m", "spacehil.cli", "emulate", str(WALL), "--rsi-peer",
-           f"127.0.0.1:{_free_udp_port()}", "--netft-bind", "127.0.0.1:0", "--duration", "30",
+           f"127.0.0.1:{free_udp_port()}", "--netft-bind", "127.0.0.1:0", "--duration", "30",
            "--live", "--port", "0", "--live-hold", "0"]  # fmt: skip
     run = _Run(tmp_path, cmd=cmd)
     url = run.wait_url()

@@ -28,11 +28,10 @@ from pathlib import Path
 import numpy as np
 
 import spacehil
-from netutil import free_udp_pair
 from scriptutil import load_script
-from spacehil.hw.emulator import RigEmulator
+from spacehil.hw.emulator import emulated_rig
 from spacehil.rt.log import read_log
-from spacehil.rt.runner import rig_driver, run_hil
+from spacehil.rt.runner import run_hil
 
 ROOT = Path(__file__).parent.parent
 SCENARIO = ROOT / "scenarios" / "virtual_wall.toml"
@@ -43,10 +42,7 @@ TOLERANCE = 0.02
 def test_loopback_renders_the_offline_runs_collisions(tmp_path):
     covs = load_script("docs/loopback_check.py").collision_covs
     sc = spacehil.load_scenario(SCENARIO, strategy="paper")
-    port = free_udp_pair()  # OS-assigned: another suite on this machine may be running
-    rsi, ft = f"127.0.0.1:{port}", f"127.0.0.1:{port + 1}"
-    emu = RigEmulator(sc, rsi_peer=rsi, netft_bind=ft, cycle_s=0.004)
-    drv = rig_driver(sc, rsi, ft)
+    emu, drv = emulated_rig(sc, cycle_s=0.004)  # OS-assigned ports: no clash with another suite
     switch = sys.getswitchinterval()
     sys.setswitchinterval(1e-4)  # two threads of one process: hand the GIL over promptly
     emu.start(duration_s=DURATION_S + 30.0)

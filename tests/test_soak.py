@@ -15,8 +15,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-import spacehil.rt.runner
-from netutil import free_udp_pair
+import spacehil.hw.rig
 from spacehil.cli import app
 from spacehil.errors import ConfigError
 from spacehil.faults.soak import rss_bytes, run_soak
@@ -47,8 +46,9 @@ def warm(tmp_path_factory):
 
 
 def test_a_short_soak_handles_every_fault(tmp_path, warm):
-    rep = run_soak(SCENARIO, 20.0, tmp_path / "soak", every_s=5.0, segment_s=10.0, seed=3,
-                   port=free_udp_pair(), realtime=False)  # fmt: skip
+    rep = run_soak(
+        SCENARIO, 20.0, tmp_path / "soak", every_s=5.0, segment_s=10.0, seed=3, realtime=False
+    )  # OS-assigned ports (port=0)
     doc = json.loads((tmp_path / "soak" / "soak.json").read_text())
     assert doc["unhandled_faults"] == rep["unhandled_faults"] == 0, doc["segments"]
     print(
@@ -72,7 +72,7 @@ def test_the_soak_command_prints_its_summary(tmp_path):
     res = CliRunner().invoke(
         app,
         ["soak", str(SCENARIO), "--duration", "8", "--every", "4", "--out", str(tmp_path),
-         "--port", str(free_udp_pair()), "--seed", "5"],
+         "--seed", "5"],
     )  # fmt: skip
     print(res.output[-1500:])
     assert res.exit_code == 0, res.output
@@ -90,6 +90,7 @@ def test_the_soak_command_prints_its_summary(tmp_path):
         (["--duration", "inf"], "--duration"),
         (["--every", "0.01"], "--every"),
         (["--every", "-1"], "--every"),
+        (["--port", "65535"], "--port"),
     ],
 )
 def test_the_soak_command_refuses_bad_parameters_up_front(tmp_path, args, option):
@@ -105,17 +106,17 @@ def test_a_configuration_error_in_a_segment_ends_the_soak(tmp_path, monkeypatch)
 
     monkeypatch.setattr(RigEmulator, "__init__", refuse)
     with pytest.raises(ConfigError, match="refused"):
-        run_soak(SCENARIO, 600.0, tmp_path, every_s=5.0, segment_s=10.0, port=free_udp_pair(),
-                 realtime=False, pause_s=0.0)  # fmt: skip
+        run_soak(SCENARIO, 600.0, tmp_path, every_s=5.0, segment_s=10.0, realtime=False,
+                 pause_s=0.0)  # fmt: skip
 
 
 def test_a_segment_that_fails_before_the_run_closes_its_driver_and_unfreezes_gc(
     tmp_path, monkeypatch
 ):
     made, closed = [], []
-    real = spacehil.rt.runner.rig_driver
+    real = spacehil.hw.rig.make_driver
 
-    def rig_driver(*a, **k):
+    def make_driver(*a, **k):
         drv = real(*a, **k)
         close = drv.close
         drv.close = lambda: (closed.append(drv), close())[1]
@@ -125,11 +126,11 @@ def test_a_segment_that_fails_before_the_run_closes_its_driver_and_unfreezes_gc(
     def start(self, *a, **k):
         raise RuntimeError("the emulator did not start (a test)")
 
-    monkeypatch.setattr(spacehil.rt.runner, "rig_driver", rig_driver)
+    monkeypatch.setattr(spacehil.hw.rig, "make_driver", make_driver)
     monkeypatch.setattr(RigEmulator, "start", start)
     gc.unfreeze()
-    rep = run_soak(SCENARIO, 3.0, tmp_path, every_s=1.0, segment_s=1.0, port=free_udp_pair(),
-                   realtime=False, pause_s=0.2)  # fmt: skip
+    rep = run_soak(SCENARIO, 3.0, tmp_path, every_s=1.0, segment_s=1.0, realtime=False,
+                   pause_s=0.2)  # fmt: skip
     assert rep["segments_run"] >= 1 and len(made) == rep["segments_run"]
     assert closed == made  # each segment's driver closed (run_hil never had it)
     assert all("did not start" in s["error"] for s in rep["segments"])

@@ -1146,7 +1146,9 @@ def faults(
     ] = None,
     severities: Annotated[str, typer.Option(help="comma-separated severities 1..3")] = "1,2,3",
     strategies: Annotated[str, typer.Option(help="with and without a strategy")] = "paper,none",
-    port: Annotated[int, typer.Option(help="emulator RSI port on 127.0.0.1 (Net F/T: +1)")] = 59600,
+    port: Annotated[
+        int, typer.Option(help="emulator RSI port on 127.0.0.1 (Net F/T: +1); 0: OS-assigned")
+    ] = 0,
 ) -> None:
     """Run the fault matrix: every fault at three severities, with and without a strategy.
 
@@ -1189,7 +1191,9 @@ def soak(
     cycle_ms: Annotated[float, typer.Option(help="RSI cycle [ms] (4: IPO_FAST)")] = 4.0,
     strategy: Annotated[str, typer.Option(help="compensation strategy")] = "paper",
     seed: Annotated[int, typer.Option(help="seed of the fault draws")] = 1,
-    port: Annotated[int, typer.Option(help="emulator RSI port on 127.0.0.1 (Net F/T: +1)")] = 59700,
+    port: Annotated[
+        int, typer.Option(help="emulator RSI port on 127.0.0.1 (Net F/T: +1); 0: OS-assigned")
+    ] = 0,
 ) -> None:
     """Soak: the rig emulator against the runner on 127.0.0.1, a random fault every EVERY s.
 

@@ -332,7 +332,7 @@ def run_case(
     strategy: str,
     out_dir: Path,
     *,
-    port: int = 59600,
+    port: int = 0,
     run_s: float = RUN_S,
     onset_s: float = ONSET_S,
     cycle_s: float = CYCLE_S,
@@ -358,7 +358,9 @@ def run_case(
     out_dir : Path
         The run's folder (summary and log).
     port : int
-        Emulator cases: RSI on ``port``, Net F/T on ``port + 1`` (127.0.0.1).
+        Emulator cases: 0 for OS-assigned ports on 127.0.0.1, or RSI on
+        ``port`` and the Net F/T on ``port + 1``
+        (:func:`spacehil.hw.emulator.emulated_rig`).
     run_s, onset_s : float
         Length of the run and onset of the fault [s].
     cycle_s : float
@@ -396,7 +398,7 @@ def run_case(
 def _run_once(sc, kind, severity, strategy, out_dir, port, run_s, onset_s, cycle_s,
               max_age_ticks, stuck_samples) -> dict:  # fmt: skip
     from ..rt.monitor import CHECKS
-    from ..rt.runner import rig_driver, run_hil
+    from ..rt.runner import run_hil
     from ..rt.simdriver import SimDriver
     from ..status import STATUSES
 
@@ -415,12 +417,10 @@ def _run_once(sc, kind, severity, strategy, out_dir, port, run_s, onset_s, cycle
     hil = False  # whether run_hil was reached (it closes the driver)
     try:
         if path == "emulator":
-            from ..hw.emulator import RigEmulator
+            from ..hw.emulator import emulated_rig
 
             inj = EmulatorFaults([fault], sc)
-            rsi, ft = f"127.0.0.1:{port}", f"127.0.0.1:{port + 1}"
-            emu = RigEmulator(sc, rsi_peer=rsi, netft_bind=ft, cycle_s=cycle_s, faults=inj)
-            drv = rig_driver(sc, rsi, ft, cycle_s=cycle_s, open_timeout_s=5.0)
+            emu, drv = emulated_rig(sc, port=port, cycle_s=cycle_s, faults=inj)
             drv.netft.stuck_samples = stuck_samples
             emu.start(duration_s=run_s + 30.0)
         else:
@@ -555,7 +555,7 @@ def run_matrix(
     kinds: tuple[str, ...] | None = None,
     severities: tuple[int, ...] = (1, 2, 3),
     strategies: tuple[str, ...] = ("paper", "none"),
-    port: int = 59600,
+    port: int = 0,
     keep_logs: bool = False,
     progress=None,
     **options,
@@ -572,7 +572,8 @@ def run_matrix(
     strategies : tuple of str
         With (``paper``) and without (``none``) a strategy.
     port : int
-        The emulator's RSI port (Net F/T on the next).
+        0 (the default): OS-assigned ports for each case; else the emulator's
+        RSI port on 127.0.0.1 (Net F/T on the next).
     keep_logs : bool
         Keep each case's run folder (default: removed once measured).
     progress : callable, optional
@@ -595,6 +596,9 @@ def run_matrix(
     for v in severities:
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= 3:
             raise ValueError(f"severities: each must be 1, 2 or 3, got {v!r}")
+    from ..hw.emulator import check_rig_port
+
+    check_rig_port(port, "port (--port)")
     lever = _flange_lever_m(sc) if "robot_joint_jump" in kinds else None
     rows = []
     t0 = time.perf_counter()

@@ -218,7 +218,7 @@ def run_soak(
     strategy: str = "paper",
     max_age_ticks: int = MAX_AGE_TICKS,
     seed: int = 1,
-    port: int = 59700,
+    port: int = 0,
     kinds: tuple[str, ...] = EMULATOR_KINDS,
     stuck_samples: int = DEFAULT_STUCK_SAMPLES,
     realtime: bool = True,
@@ -246,7 +246,9 @@ def run_soak(
     seed : int
         Seed of the fault draws.
     port : int
-        RSI on 127.0.0.1:``port``, Net F/T on ``port + 1``.
+        0 (the default): OS-assigned ports on 127.0.0.1 for each segment;
+        ``N``: RSI on 127.0.0.1:``N``, Net F/T on ``N + 1``
+        (:func:`spacehil.hw.emulator.emulated_rig`).
     kinds : tuple of str
         The kinds drawn.
     max_age_ticks : int
@@ -281,11 +283,12 @@ def run_soak(
         the emulator or the drivers refuse before a segment's run starts: the
         soak ends there (it is not counted as an unhandled fault).
     """
-    from ..hw.emulator import RigEmulator
-    from ..rt.runner import rig_driver, run_hil
+    from ..hw.emulator import check_rig_port, emulated_rig
+    from ..rt.runner import run_hil
 
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     check_soak_parameters(sc, duration_s, every_s, segment_s, cycle_s)
+    check_rig_port(port, "port (--port)")
     sc = sc.with_updates(strategy=strategy, duration_s=max(sc.duration_s, segment_s + 1.0))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -317,7 +320,6 @@ def run_soak(
             sev = int(rng.integers(1, 4))
             faults.append(Fault(kind, int(round((every_s / 2 + i * every_s) / dt)), sev, 0))
         inj = EmulatorFaults(faults, sc)
-        rsi, ft = f"127.0.0.1:{port}", f"127.0.0.1:{port + 1}"
         seg_dir = out / f"segment_{seg:03d}"
         rec = {"segment": seg, "start_s": round(elapsed, 3), "planned_s": seg_len}
         emu = None
@@ -327,12 +329,11 @@ def run_soak(
         t_return = None
         t_seg = time.perf_counter()
         try:
-            emu = RigEmulator(sc, rsi_peer=rsi, netft_bind=ft, cycle_s=cycle_s, faults=inj)
+            emu, drv = emulated_rig(sc, port=port, cycle_s=cycle_s, faults=inj)
             # the runner's realtime set-up collects the garbage before freezing it: done
             # here, before the emulator's thread runs, so that it does not stall that thread
             gc.collect()
             gc.freeze()
-            drv = rig_driver(sc, rsi, ft, cycle_s=cycle_s, open_timeout_s=5.0)
             drv.netft.stuck_samples = stuck_samples
             emu.start(duration_s=seg_len + 60.0)
             hil = True

@@ -91,6 +91,7 @@ from pathlib import Path
 import numpy as np
 
 from ..boundary import Command
+from ..errors import ConfigError
 from ..rt.timing import latency_stats
 from .ati_netft import (
     CMD_BIAS,
@@ -114,7 +115,14 @@ from .kuka_rsi import (
 )
 from .net import LOOPBACK, format_address, parse_address, resolve, udp_socket
 
-__all__ = ["RigEmulator", "kuka_abc_deg", "rsi_robot_delay", "rsi_robot_start"]
+__all__ = [
+    "RigEmulator",
+    "check_rig_port",
+    "emulated_rig",
+    "kuka_abc_deg",
+    "rsi_robot_delay",
+    "rsi_robot_start",
+]
 
 _RAD = 180.0 / math.pi
 _NOISE_BLOCK = 4096
@@ -424,8 +432,43 @@ class RigEmulator:
         """The emulated sensor's ``(host, port)`` (None before :meth:`start`)."""
         return self._netft_sock.getsockname() if self._netft_sock is not None else None
 
+    @property
+    def rsi_peer(self) -> tuple:
+        """The RSI driver's ``(host, port)``, the packets' destination (set it before start)."""
+        return self._rsi_peer
+
+    @rsi_peer.setter
+    def rsi_peer(self, address) -> None:
+        if self._thread is not None:
+            raise RigError("rsi_peer: the emulator is running; set it before start()")
+        self._rsi_peer = parse_address(address)
+
+    def bind(self) -> None:
+        """Bind the emulated sensor's and controller's sockets (:meth:`start` does it if not yet).
+
+        Bound first, a ``netft_bind`` of ``HOST:0`` has its OS-assigned port in
+        :attr:`netft_address` before the driver that reads it is built
+        (:func:`emulated_rig`). Nothing is sent until :meth:`start`.
+
+        Raises
+        ------
+        RigError
+            If a socket cannot be bound (the message names the address).
+        """
+        if self._netft_sock is not None:
+            return
+        netft = udp_socket(self._netft_bind, "emulated Net F/T")
+        try:
+            self._rsi_sock = udp_socket(self._rsi_bind, "emulated RSI client")
+        except RigError:
+            netft.close()
+            raise
+        self._netft_sock = netft
+        for s in (self._netft_sock, self._rsi_sock):
+            s.setblocking(False)
+
     def start(self, duration_s: float | None = None) -> None:
-        """Bind the sockets and start the emulator's thread.
+        """Bind the sockets (unless :meth:`bind` did) and start the emulator's thread.
 
         Parameters
         ----------
@@ -439,16 +482,8 @@ class RigEmulator:
         """
         if self._thread is not None:
             raise RigError("emulator already started")
-        self._netft_sock = udp_socket(self._netft_bind, "emulated Net F/T")
-        try:
-            self._rsi_sock = udp_socket(self._rsi_bind, "emulated RSI client")
-        except RigError:
-            self._netft_sock.close()
-            self._netft_sock = None
-            raise
+        self.bind()
         self._peer_ip = resolve(self._rsi_peer)
-        for s in (self._netft_sock, self._rsi_sock):
-            s.setblocking(False)
         n = None if duration_s is None else max(1, round(duration_s / self.scenario.sample_time_s))
         self._stop.clear()
         self._done.clear()
@@ -892,3 +927,86 @@ class RigEmulator:
             f"{self.cycle_s * 1e3:g} ms, Net F/T {format_address(self._netft_bind)} "
             f"at {self.netft_rate_hz:g} Hz, {self._state})"
         )
+
+
+def check_rig_port(port, name: str = "port") -> None:
+    """Refuse an emulated rig's port that is not 0 (OS-assigned) or 1..65534.
+
+    Parameters
+    ----------
+    port : int
+        The RSI port; the Net F/T takes ``port + 1``.
+    name : str
+        How the message names it (``"port (--port)"`` for a command line's).
+
+    Raises
+    ------
+    ConfigError
+        ``port: must be 0 (OS-assigned) or 1..65534 ..., got ...``.
+    """
+    if isinstance(port, bool) or not isinstance(port, (int, np.integer)) or not 0 <= port <= 65534:
+        raise ConfigError(f"{name}: must be 0 (OS-assigned ports) or 1..65534 (the Net F/T "
+                          f"on port + 1), got {port!r}")  # fmt: skip
+
+
+def emulated_rig(scenario, *, port: int = 0, cycle_s: float = 0.004, open_timeout_s: float = 5.0,
+                 **emulator_options):  # fmt: skip
+    """A rig emulator and the rig driver that talks to it, both on 127.0.0.1.
+
+    Parameters
+    ----------
+    scenario : spacehil.config.Scenario
+    port : int
+        0 (the default): every socket on a port the OS assigns. The emulator's
+        sockets are bound and the driver's RSI socket is open on return, so
+        that each side knows the other's address: no port is chosen first and
+        bound later (where another process could take it in between), and two
+        runs on one machine never clash. ``N`` in 1..65534: RSI on ``N``, the
+        Net F/T on ``N + 1``, nothing bound yet (for a driver in another
+        process, which needs the ports before either side binds).
+    cycle_s : float
+        The RSI cycle [s], for both sides.
+    open_timeout_s : float
+        How long the driver waits for the sensor's first record at open.
+    **emulator_options
+        Further keywords of :class:`RigEmulator` (``faults``, ``timeout_cycles``, ...).
+
+    Returns
+    -------
+    (RigEmulator, spacehil.hw.rig.RigDriver)
+        The emulator, not started, and the driver, for
+        :func:`spacehil.rt.runner.run_hil` to open (its RSI side may be open
+        already; opening it again is a no-op). :meth:`RigEmulator.stop` and
+        the driver's ``close`` release them whether or not they ran.
+
+    Raises
+    ------
+    ConfigError
+        When ``port`` is outside 0..65534 (:func:`check_rig_port`).
+    RigError
+        When a socket cannot be bound; nothing is left bound.
+    """
+    from .rig import make_driver
+
+    check_rig_port(port)
+    if port:
+        rsi, ft = f"{LOOPBACK}:{port}", f"{LOOPBACK}:{port + 1}"
+        emu = RigEmulator(scenario, rsi_peer=rsi, netft_bind=ft, cycle_s=cycle_s,
+                          **emulator_options)  # fmt: skip
+        return emu, make_driver(scenario, rsi, ft, cycle_s=cycle_s, open_timeout_s=open_timeout_s)
+    emu = RigEmulator(scenario, rsi_peer=f"{LOOPBACK}:{RSI_DEFAULT_PORT}",
+                      netft_bind=f"{LOOPBACK}:0", cycle_s=cycle_s, **emulator_options)  # fmt: skip
+    drv = None
+    try:
+        emu.bind()
+        ft = format_address(emu.netft_address)
+        drv = make_driver(scenario, f"{LOOPBACK}:0", ft, cycle_s=cycle_s,
+                          open_timeout_s=open_timeout_s)  # fmt: skip
+        drv.rsi.open()  # listening before the emulated controller sends its first packet
+        emu.rsi_peer = drv.rsi.address
+    except BaseException:
+        if drv is not None:
+            drv.close()
+        emu.stop()
+        raise
+    return emu, drv
