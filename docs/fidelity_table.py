@@ -1,7 +1,11 @@
 """Measure the README's fidelity table: max |dCoV| of every strategy, scenario and delay.
 
 Run from the repository root: ``python docs/fidelity_table.py [--out docs/fidelity.json]``;
-``--markdown docs/fidelity.json`` prints the README's tables from a measured file.
+``--markdown docs/fidelity.json`` prints the README's tables from a measured file;
+``--noise-off --out docs/fidelity_noise_off.json`` measures every cell with the
+sensor's noise off (each strategy's bias alone), and ``--noise-off --markdown
+docs/fidelity_noise_off.json`` prints the README's table of ``hifi`` against
+the lowest other strategy from it.
 Each cell is ``summary["fidelity"]["max_abs_cov_error"]`` of ``spacehil.run`` with
 ``robot.transport_delay_s = X`` set (nothing else: every strategy keeps its own
 estimates), the ground truth simulated once per scenario (it does not depend
@@ -25,6 +29,8 @@ from spacehil.errors import RunFault
 SCENARIOS = ("virtual_wall", "docking_2p2hz", "offcentre_impact", "oblique_docking",
              "soft_wall", "stiff_wall")  # fmt: skip
 DELAYS = (0.0, 0.004, 0.022, 0.042)
+#: ``--noise-off``: the settings that leave each strategy's bias alone
+NOISE_OFF = {"sensor.noise_force_N": 0.0, "sensor.noise_moment_Nm": 0.0}
 
 
 def cell(scenario: str, strategy: str, delay: float, truth, **updates) -> tuple[dict, object]:
@@ -88,9 +94,36 @@ def markdown(table: dict, scenario: str) -> str:
     return "\n".join(lines)
 
 
+def markdown_versus(table: dict, ours: str = "hifi") -> str:
+    """One table of all scenarios: ``ours`` against the lowest of the others, cell by cell.
+
+    A cell is ``ours' figure / the lowest other's figure `its name``` (with the
+    rival's status and ``(k/n)`` as in :func:`markdown`); for the README's
+    table of the biases (``--noise-off``).
+    """
+    keys = [f"{d:g}" for d in DELAYS]
+    heads = " | ".join("X = 0" if d == 0 else f"{d * 1000:g} ms" for d in DELAYS)
+    lines = [f"| scenario | {heads} |", "|---" * (len(DELAYS) + 1) + "|"]
+    for sc in SCENARIOS:
+        cells = []
+        for key in keys:
+            others = [(r[key]["max_abs_cov_error"], name) for name, r in table[sc].items()
+                      if name != ours and r[key]["max_abs_cov_error"] is not None]  # fmt: skip
+            v, name = min(others)
+            rival = _value(table[sc][name][key], None)
+            cells.append(f"{_value(table[sc][ours][key], None)} / {rival} `{name}`")
+        lines.append(f"| `{sc}` | {' | '.join(cells)} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="docs/fidelity.json", help="where the measured table goes")
+    ap.add_argument(
+        "--noise-off",
+        action="store_true",
+        help="every cell with the sensor's noise off (force and moment): the biases alone",
+    )
     ap.add_argument(
         "--markdown",
         metavar="JSON",
@@ -99,7 +132,10 @@ def main() -> None:
     args = ap.parse_args()
     if args.markdown:
         table = json.loads(Path(args.markdown).read_text())
-        print("\n\n".join(markdown(table, sc) for sc in SCENARIOS))
+        if args.noise_off:
+            print(markdown_versus(table))
+        else:
+            print("\n\n".join(markdown(table, sc) for sc in SCENARIOS))
         return
     t0 = time.perf_counter()
     table: dict = {}
@@ -107,7 +143,7 @@ def main() -> None:
         truth = True
         for delay in DELAYS:
             for st in strategy_names():
-                c, tr = cell(sc, st, delay, truth)
+                c, tr = cell(sc, st, delay, truth, **(NOISE_OFF if args.noise_off else {}))
                 truth = tr if tr is not None else True
                 table.setdefault(sc, {}).setdefault(st, {})[f"{delay:g}"] = c
             print(sc, delay, "done", flush=True)

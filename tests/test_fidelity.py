@@ -414,10 +414,44 @@ def test_contested_cell_with_the_noise_off_is_each_strategys_bias(monkeypatch):
     filed = json.loads((DOCS / "fidelity.json").read_text())["soft_wall"]["tdpn2port"]["0.022"]
     a, b = ours["max_abs_cov_error"], rival["max_abs_cov_error"]
     assert ours["n_compared"] == ours["n_expected"] == 6 and rival["n_compared"] == 4
+    off = json.loads((DOCS / "fidelity_noise_off.json").read_text())["soft_wall"]
+    for fresh, name in ((ours, "hifi"), (rival, "tdpn2port")):  # the file: what the code measures
+        kept = off[name]["0.022"]
+        assert fresh["n_compared"] == kept["n_compared"] and not fresh["status"], name
+        want = pytest.approx(kept["max_abs_cov_error"], rel=1e-6, abs=1e-9)
+        assert fresh["max_abs_cov_error"] == want, name
     assert a < 0.1 * b and b > 2 * filed["max_abs_cov_error"], (a, b)
     flat = " ".join((DOCS.parent / "README.md").read_text().split())
     assert f"`hifi` is {a:.4f} and `tdpn2port` {b:.4f}" in flat
     assert f"a bias of {b:.4f} that this seed's noise happened to offset" in flat
+
+
+def test_readme_noise_off_table_is_the_measured_file():
+    """The README's table of the biases (noise off) is ``docs/fidelity_noise_off.json``'s,
+    and ``hifi`` is the lowest in every cell by the factor the README states."""
+    ft = load_script("docs/fidelity_table.py")
+    table = json.loads((DOCS / "fidelity_noise_off.json").read_text())
+    readme = (DOCS.parent / "README.md").read_text()
+    flat = "\n".join(line.strip() for line in readme.splitlines())  # the table is in a bullet
+    assert ft.markdown_versus(table) in flat
+    ratios = []
+    for sc in ft.SCENARIOS:
+        for delay in (f"{d:g}" for d in ft.DELAYS):
+            ours = table[sc]["hifi"][delay]
+            assert ours["n_compared"] == ours["n_expected"] and not ours["status"], (sc, delay)
+            others = [(r[delay]["max_abs_cov_error"], st) for st, r in table[sc].items()
+                      if st != "hifi" and r[delay]["max_abs_cov_error"] is not None]  # fmt: skip
+            v, st = min(others)
+            ratios.append(
+                (v / ours["max_abs_cov_error"], sc, delay, ours["max_abs_cov_error"], v, st)
+            )
+    low = min(ratios)
+    assert len(ratios) == 24 and low[0] > 1.0
+    words = " ".join(readme.split())
+    assert f"`hifi` is the lowest in all 24 cells, at least {int(low[0])} times lower" in words
+    _, sc, delay, ours, theirs, name = low
+    at = f"(`{sc}` at {1000 * float(delay):g} ms: {ours:.4f} against `{name}`'s {theirs:.4f})"
+    assert at in words, at
 
 
 def test_readme_over_noise_draws_is_the_measured_file():
