@@ -168,6 +168,15 @@ def test_memory_target_is_500_MB_of_a_MiB_figure():
     assert _targets({})["memory_1h_MB"]["pass"] is None
 
 
+def test_offline_target_checks_the_mujoco_ratio_only_where_there_is_one():
+    alone = _targets({"offline_ticks_per_s": 2e6})["offline_ticks_per_s"]
+    assert alone["pass"] is True and "ratio not checked" in alone["target"]
+    slower = _targets({"offline_ticks_per_s": 2e6, "mujoco_ratio": 0.9})["offline_ticks_per_s"]
+    assert slower["pass"] is False and slower["target"] == "≥ 1e6 /s, > MuJoCo"
+    faster = _targets({"offline_ticks_per_s": 2e6, "mujoco_ratio": 3.5})["offline_ticks_per_s"]
+    assert faster["pass"] is True
+
+
 # ---------------------------------------------------------------- the command
 def test_bench_command_prints_json_with_every_key():
     result = CliRunner().invoke(app, ["bench", "--json", "--quick"])

@@ -117,8 +117,11 @@ def _targets(r: dict) -> dict:
     for key, op, value, label in TARGETS:
         x = r.get(key)
         ok = None if x is None else (x <= value if op == "<=" else x >= value)
-        if key == "offline_ticks_per_s" and ok is not None and r.get("mujoco_ratio") is not None:
-            ok = ok and r["mujoco_ratio"] > 1.0
+        if key == "offline_ticks_per_s":
+            if r.get("mujoco_ratio") is None:  # not installed: nothing to be faster than
+                label = "≥ 1e6 /s (no MuJoCo: ratio not checked)"
+            elif ok is not None:
+                ok = ok and r["mujoco_ratio"] > 1.0
         out[key] = {"target": label, "value": x, "pass": ok}
     return out
 
