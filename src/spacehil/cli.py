@@ -33,6 +33,60 @@ console = Console(width=None if sys.stdout.isatty() else 120)
 err_console = Console(stderr=True)
 
 
+def _positive(value: float | None) -> float | None:
+    """An option that is a duration or a period: a finite number > 0 (None: not given)."""
+    if value is not None and not (math.isfinite(value) and value > 0.0):
+        raise typer.BadParameter(f"must be a finite number > 0, got {value:g}")
+    return value
+
+
+def _non_negative(value: float) -> float:
+    """An option that is a margin or a hold time: a finite number >= 0."""
+    if not (math.isfinite(value) and value >= 0.0):
+        raise typer.BadParameter(f"must be a finite number >= 0, got {value:g}")
+    return value
+
+
+def _address(value: str | None) -> str | None:
+    """A ``HOST:PORT`` option, checked here so that a bad one is named (None: not given)."""
+    if value is None:
+        return None
+    from .hw.net import parse_address
+
+    try:
+        parse_address(value)
+    except ValueError as exc:  # ConfigError is one
+        raise typer.BadParameter(str(exc)) from None
+    return value
+
+
+def _host(value: str) -> str:
+    """The live page's bind address: not empty (an empty one would bind every interface)."""
+    if not value.strip():
+        raise typer.BadParameter("must be a host name or address (127.0.0.1 by default), got ''")
+    return value
+
+
+def _out_dir(value: Path | None) -> Path | None:
+    """An output folder: it, or the nearest of its parents that exists, is a folder."""
+    if value is None:
+        return None
+    p = value
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    if p.exists() and not p.is_dir():
+        where = "is a file" if p == value else f"is inside {p}, a file"
+        raise typer.BadParameter(f"{value} {where}, not a folder")
+    return value
+
+
+def _correction(value: str) -> str:
+    """RSI's correction mode: ``absolute`` or ``relative``."""
+    if value not in ("absolute", "relative"):
+        raise typer.BadParameter(f"must be absolute or relative, got {value!r}")
+    return value
+
+
 def _parse_sets(sets: list[str] | None) -> dict:
     updates = {}
     for item in sets or []:
@@ -188,9 +242,12 @@ def print_fidelity_table(summary: dict) -> None:
 
 # the live page's options, shared by `run --realtime`, `hil` and `emulate`
 LivePort = Annotated[int, typer.Option(help="--live: the page's port (0: any free)")]
-LiveHost = Annotated[str, typer.Option(help="--live: the address the page binds")]
+LiveHost = Annotated[str, typer.Option(help="--live: the address the page binds", callback=_host)]
 LiveHold = Annotated[
-    float, typer.Option(help="--live: keep serving the page this long after the end [s]")
+    float,
+    typer.Option(
+        help="--live: keep serving the page this long after the end [s]", callback=_non_negative
+    ),
 ]
 
 
@@ -199,7 +256,8 @@ def run(
     scenario: Annotated[Path, typer.Argument(help="scenario TOML file")],
     strategy: Annotated[str | None, typer.Option(help="compensation strategy")] = None,
     out: Annotated[
-        Path | None, typer.Option(help="output directory (default out/<name>_<strategy>)")
+        Path | None,
+        typer.Option(help="output directory (default out/<name>_<strategy>)", callback=_out_dir),
     ] = None,
     truth: Annotated[bool, typer.Option(help="also simulate the ground truth")] = True,
     plots: Annotated[bool, typer.Option(help="write PNG plots")] = True,
@@ -230,14 +288,15 @@ def run(
     if live:
         err_console.print("[red]ConfigError:[/red] --live needs --realtime (or spacehil hil)")
         raise typer.Exit(2)
+    from .config import load_scenario
     from .plots import PlotProcess
     from .runner import run as run_scenario
 
     plotter = PlotProcess() if plots else None  # imports matplotlib while we simulate
     try:
         try:
-            updates = _parse_sets(set_)
-            res = run_scenario(scenario, strategy, truth=truth, quiet=False, **updates)
+            sc = load_scenario(scenario, **_parse_sets(set_))  # --set strategy=... too
+            res = run_scenario(sc, strategy, truth=truth, quiet=False)
             fault = None
         except ConfigError as exc:
             err_console.print(f"[red]ConfigError:[/red] {exc}")
@@ -456,7 +515,8 @@ def _print_figures(compare_dir: Path) -> list[Path]:
 def compare(
     scenario: Annotated[Path, typer.Argument(help="scenario TOML file (with or without [sweep])")],
     out: Annotated[
-        Path | None, typer.Option(help="output directory (default out/<name>_compare)")
+        Path | None,
+        typer.Option(help="output directory (default out/<name>_compare)", callback=_out_dir),
     ] = None,
     strategies: Annotated[
         str | None,
@@ -530,9 +590,12 @@ def report(
     for p in manifest["points"]:
         for strategy, info in p["runs"].items():
             path = compare_dir / info["path"] / "summary.json" if info.get("path") else None
-            summaries[(p["index"], strategy)] = (
-                json.loads(path.read_text()) if path is not None and path.is_file() else None
-            )
+            found = path is not None and path.is_file()
+            summaries[(p["index"], strategy)] = json.loads(path.read_text()) if found else None
+            if path is not None and not found:
+                err_console.print(
+                    f"[yellow]missing:[/yellow] {escape(str(path))} ({strategy}): left out"
+                )
     print_compare_tables(manifest, summaries)
     _print_figures(compare_dir)
 
@@ -563,7 +626,14 @@ def bench(
     import json
 
     from .bench import print_bench, run_bench
+    from .compensation import strategy_names
 
+    if strategy not in strategy_names():
+        err_console.print(
+            f"[red]ConfigError:[/red] --strategy {strategy!r}: not a known strategy "
+            f"({', '.join(strategy_names())})"
+        )
+        raise typer.Exit(2)
     result = run_bench(
         quick=quick,
         memory=memory,
@@ -615,10 +685,13 @@ def sweep(
         Path, typer.Argument(help="sweep TOML file: base scenario, axes, sampling, set")
     ],
     out: Annotated[
-        Path | None, typer.Option(help="results folder (default out/<name>); resumed if present")
+        Path | None,
+        typer.Option(
+            help="results folder (default out/<name>); resumed if present", callback=_out_dir
+        ),
     ] = None,
     workers: Annotated[
-        int | None, typer.Option(help="worker processes (default: one per core)")
+        int | None, typer.Option(help="worker processes (default: one per core)", min=1)
     ] = None,
     scheduler: Annotated[
         str | None,
@@ -768,26 +841,35 @@ def _close_live(page, hold_s: float) -> None:
 def hil(
     scenario: Annotated[Path, typer.Argument(help="scenario TOML file")],
     duration: Annotated[
-        float | None, typer.Option(help="run length [s] (default: the scenario's)")
+        float | None,
+        typer.Option(help="run length [s] (default: the scenario's)", callback=_positive),
     ] = None,
     out: Annotated[
-        Path | None, typer.Option(help="output directory (default out/<name>_<strategy>_hil)")
+        Path | None,
+        typer.Option(
+            help="output directory (default out/<name>_<strategy>_hil)", callback=_out_dir
+        ),
     ] = None,
     strategy: Annotated[str | None, typer.Option(help="compensation strategy")] = None,
     pacing: Annotated[
         str, typer.Option(help="SimDriver pacing: clock (the runner's deadlines) or robot")
     ] = "clock",
     cycle: Annotated[
-        float | None, typer.Option(help="SimDriver cycle [s] (robot default 0.004)")
+        float | None,
+        typer.Option(help="SimDriver cycle [s] (robot default 0.004)", callback=_positive),
     ] = None,
     lockstep: Annotated[
         bool, typer.Option(help="SimDriver: one cycle per read, ignoring the wall clock")
     ] = False,
     rsi_bind: Annotated[
-        str | None, typer.Option("--rsi-bind", help="the rig: RSI server address HOST:PORT")
+        str | None,
+        typer.Option("--rsi-bind", help="the rig: RSI server address HOST:PORT", callback=_address),
     ] = None,
     netft: Annotated[
-        str | None, typer.Option("--netft", help="the rig: Net F/T sensor address HOST:PORT")
+        str | None,
+        typer.Option(
+            "--netft", help="the rig: Net F/T sensor address HOST:PORT", callback=_address
+        ),
     ] = None,
     rsi_peer: Annotated[
         str | None,
@@ -795,6 +877,7 @@ def hil(
             "--rsi-peer",
             help="the rig: the robot controller's HOST:PORT (port 0: any of its ports); "
             "packets from others are dropped (default: the first sender)",
+            callback=_address,
         ),
     ] = None,
     netft_bind: Annotated[
@@ -803,17 +886,23 @@ def hil(
             "--netft-bind",
             help="the rig: local HOST:PORT of the Net F/T client (default: a free port on the "
             "interface the route to the sensor takes)",
+            callback=_address,
         ),
     ] = None,
     realtime: Annotated[
         bool, typer.Option(help="ask for SCHED_FIFO, affinity, mlockall, frozen gc")
     ] = True,
     spin_margin_us: Annotated[
-        float, typer.Option(help="clock-paced: busy-wait tail before each deadline [µs]")
+        float,
+        typer.Option(
+            help="clock-paced: busy-wait tail before each deadline [µs]", callback=_non_negative
+        ),
     ] = 200.0,
     max_age_ticks: Annotated[
         int | None,
-        typer.Option(help="safe stop when robot or sensor data is older [ticks] (default 20)"),
+        typer.Option(
+            help="safe stop when robot or sensor data is older [ticks] (default 20)", min=1
+        ),
     ] = None,
     set_: Annotated[
         list[str] | None, typer.Option("--set", help="override a field: key.path=value")
@@ -840,7 +929,7 @@ def hil(
         sc = load_scenario(scenario, **_parse_sets(set_))
         if strategy is not None:
             sc = sc.with_updates(strategy=strategy)
-        if rsi_bind or netft or rsi_peer or netft_bind:
+        if rsi_bind is not None or netft is not None or rsi_peer is not None or netft_bind:
             options = {}
             for option, key, value in (("--rsi-peer", "peer", rsi_peer),
                                        ("--netft-bind", "netft_bind", netft_bind)):  # fmt: skip
@@ -920,20 +1009,33 @@ def replay(
         raise typer.Exit(1)
 
 
+def _not_found(exc: FileNotFoundError) -> str:
+    """A missing file's message with its reason (a bare ``FileNotFoundError(path)`` has none)."""
+    text = str(exc)
+    if exc.filename is not None:
+        return f"{exc.filename}: {exc.strerror or 'not found'}"
+    return text if " " in text.strip() else f"{text}: not found"
+
+
 @app.command("identify-delay")
 def identify_delay_cmd(
     log: Annotated[
         Path, typer.Argument(help="HIL log, or an offline result directory / timeseries.parquet")
     ],
-    max_delay: Annotated[float, typer.Option(help="longest delay tried [s]")] = 0.1,
+    max_delay: Annotated[
+        float, typer.Option(help="longest delay tried [s]", callback=_positive)
+    ] = 0.1,
 ) -> None:
     """Fit transport delay and servo lag per axis (measured against commanded joints)."""
     from .rt.delay_id import identify_delay
 
     try:
         fit = identify_delay(log, max_delay_s=max_delay)
-    except (FileNotFoundError, ValueError, KeyError) as exc:
-        err_console.print(f"[red]error:[/red] {exc}")
+    except FileNotFoundError as exc:
+        err_console.print(f"[red]error:[/red] {escape(_not_found(exc))}")
+        raise typer.Exit(2) from None
+    except (ValueError, KeyError) as exc:
+        err_console.print(f"[red]error:[/red] {escape(str(exc))}")
         raise typer.Exit(2) from None
     h_ms = fit.sample_period_s * 1e3
     table = Table(title=f"first-order plus dead time per axis (h = {h_ms:g} ms)")
@@ -1019,21 +1121,37 @@ def main() -> None:
 def emulate(
     scenario: Annotated[Path, typer.Argument(help="scenario TOML file whose rig is emulated")],
     rsi_peer: Annotated[
-        str, typer.Option(help="HOST:PORT of the RSI driver the emulated controller sends to")
+        str,
+        typer.Option(
+            help="HOST:PORT of the RSI driver the emulated controller sends to", callback=_address
+        ),
     ] = "127.0.0.1:59152",
     netft_bind: Annotated[
-        str, typer.Option(help="HOST:PORT the emulated Net F/T RDT server listens on")
+        str,
+        typer.Option(
+            help="HOST:PORT the emulated Net F/T RDT server listens on", callback=_address
+        ),
     ] = "127.0.0.1:49152",
-    cycle_ms: Annotated[float, typer.Option(help="RSI cycle in ms (4: IPO_FAST, 12: IPO)")] = 4.0,
+    cycle_ms: Annotated[
+        float, typer.Option(help="RSI cycle in ms (4: IPO_FAST, 12: IPO)", callback=_positive)
+    ] = 4.0,
     duration: Annotated[
-        float | None, typer.Option(help="stop after this many seconds (default: until Ctrl-C)")
+        float | None,
+        typer.Option(
+            help="stop after this many seconds (default: until Ctrl-C)", callback=_positive
+        ),
     ] = None,
     netft_rate: Annotated[float, typer.Option(help="RDT records per second (1 to 7000)")] = 1000.0,
     timeout_cycles: Annotated[
-        int, typer.Option(help="RSI Timeout: cycles without an on-time answer before it stops")
+        int,
+        typer.Option(help="RSI Timeout: cycles without an on-time answer before it stops", min=1),
     ] = 100,
     correction: Annotated[
-        str, typer.Option(help="axis corrections: absolute, or relative to the first pose")
+        str,
+        typer.Option(
+            help="axis corrections: absolute, or relative to the first pose",
+            callback=_correction,
+        ),
     ] = "absolute",
     set_: Annotated[
         list[str] | None, typer.Option("--set", help="override a field: key.path=value")
@@ -1071,7 +1189,11 @@ def emulate(
         err_console.print(f"[red]ConfigError:[/red] {exc}")
         raise typer.Exit(2) from None
     except (ValueError, RigError) as exc:
-        err_console.print(f"[red]error:[/red] {escape(str(exc))}")
+        text = str(exc)
+        for field, option in (("cycle_s", "--cycle-ms"), ("netft_rate_hz", "--netft-rate")):
+            if text.startswith(field):
+                text = f"{option}: {text}"
+        err_console.print(f"[red]error:[/red] {escape(text)}")
         raise typer.Exit(2) from None
     page = probe = None
     try:
@@ -1140,7 +1262,9 @@ def _severities(text: str) -> tuple[int, ...]:
 @app.command()
 def faults(
     scenario: Annotated[Path, typer.Argument(help="scenario TOML file")],
-    out: Annotated[Path, typer.Option(help="output directory (faults.json)")] = Path("out/faults"),
+    out: Annotated[
+        Path, typer.Option(help="output directory (faults.json)", callback=_out_dir)
+    ] = Path("out/faults"),
     kinds: Annotated[
         str | None, typer.Option(help="comma-separated fault kinds (default: all)")
     ] = None,
@@ -1161,7 +1285,7 @@ def faults(
 
     try:
         rows = run_matrix(
-            scenario, out, kinds=tuple(kinds.split(",")) if kinds else None,
+            scenario, out, kinds=None if kinds is None else tuple(kinds.split(",")),
             severities=_severities(severities),
             strategies=tuple(strategies.split(",")), port=port,
             progress=lambda r: err_console.print(
@@ -1186,11 +1310,15 @@ def soak(
     scenario: Annotated[Path, typer.Argument(help="scenario TOML file")],
     duration: Annotated[float, typer.Option(help="length of the soak [s]")] = 3600.0,
     every: Annotated[float, typer.Option(help="one random fault every this long [s]")] = 60.0,
-    segment: Annotated[float, typer.Option(help="longest segment (one runner run) [s]")] = 300.0,
-    out: Annotated[Path, typer.Option(help="output directory (soak.json)")] = Path("out/soak"),
+    segment: Annotated[
+        float, typer.Option(help="longest segment (one runner run) [s]", callback=_positive)
+    ] = 300.0,
+    out: Annotated[
+        Path, typer.Option(help="output directory (soak.json)", callback=_out_dir)
+    ] = Path("out/soak"),
     cycle_ms: Annotated[float, typer.Option(help="RSI cycle [ms] (4: IPO_FAST)")] = 4.0,
     strategy: Annotated[str, typer.Option(help="compensation strategy")] = "paper",
-    seed: Annotated[int, typer.Option(help="seed of the fault draws")] = 1,
+    seed: Annotated[int, typer.Option(help="seed of the fault draws", min=0)] = 1,
     port: Annotated[
         int, typer.Option(help="emulator RSI port on 127.0.0.1 (Net F/T: +1); 0: OS-assigned")
     ] = 0,

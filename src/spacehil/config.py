@@ -486,7 +486,7 @@ class Scenario(_Model):
         """Number of ticks of the run, ``round(duration / T)`` (time is an integer tick)."""
         return int(round(self.duration_s / self.sample_time_s))
 
-    def with_updates(self, **updates: Any) -> Scenario:
+    def with_updates(self, /, **updates: Any) -> Scenario:
         """A validated copy with dotted-path updates, e.g. ``{"robot.transport_delay_s": 0}``."""
         data = self.model_dump()
         for path, value in updates.items():
@@ -574,19 +574,48 @@ def _merge_length_errors(errors: list[dict]) -> list[dict]:
     return out
 
 
-def load_scenario(path: str | Path, **updates: Any) -> Scenario:
+def read_toml(path: str | Path, what: str = "scenario file") -> dict:
+    """Read a TOML file, or a ConfigError naming it and the reason.
+
+    Parameters
+    ----------
+    path : str or Path
+    what : str
+        What the file is, for the messages (``"scenario file"``, ``"sweep file"``).
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    ConfigError
+        ``{what} not found``, ``... is a folder``, ``not UTF-8 text`` or
+        ``not valid TOML`` (with the parser's line and column).
+    """
+    p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"{p}: is a folder, not a {what}")
+    if not p.is_file():
+        raise ConfigError(f"{what} not found: {p}")
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not UTF-8 text (byte {exc.start}): not a {what}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot be read: {exc.strerror or exc}") from None
+
+
+def load_scenario(path: str | Path, /, **updates: Any) -> Scenario:
     """Load and validate a TOML scenario file; optional dotted-path ``updates``.
 
     A sweep is validated point by point here, so a bad value fails at load
     time, naming the swept field and the value.
     """
     p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"scenario file not found: {p}")
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    data = read_toml(p)
     sc = scenario_from_dict(data, source=str(p))
     if updates:
         sc = sc.with_updates(**updates)

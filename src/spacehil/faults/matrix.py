@@ -587,18 +587,18 @@ def run_matrix(
         The rows (:data:`ROW_FIELDS`).
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     kinds = tuple(kinds or KINDS)
     for k in kinds:
         if k not in KINDS:
-            raise ValueError(f"unknown fault kind {k!r}; known: {', '.join(KINDS)}")
+            raise ValueError(f"kinds: unknown fault kind {k!r}; known: {', '.join(KINDS)}")
     for v in severities:
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= 3:
             raise ValueError(f"severities: each must be 1, 2 or 3, got {v!r}")
     from ..hw.emulator import check_rig_port
 
     check_rig_port(port, "port (--port)")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     lever = _flange_lever_m(sc) if "robot_joint_jump" in kinds else None
     rows = []
     t0 = time.perf_counter()

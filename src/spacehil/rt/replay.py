@@ -166,6 +166,11 @@ def replay(log: HilLog | str | Path, strategy: str | None = None) -> ReplayResul
     """
     if not isinstance(log, HilLog):
         log = read_log(log)
+    if log.n_rows == 0:
+        raise ValueError(
+            "the log holds no complete tick to replay"
+            + (f" ({log.tail_error})" if getattr(log, "tail_error", None) else "")
+        )
     sc = log.scenario()
     recorded = sc.strategy
     if strategy is not None and strategy != recorded:

@@ -375,7 +375,15 @@ class DaskPool:
                 )
             self.client = Client(self.cluster)
         else:
-            self.client = Client(scheduler)
+            from ..errors import ConfigError
+
+            try:
+                self.client = Client(scheduler)
+            except (ValueError, OSError) as exc:  # a malformed address, or nothing answers
+                raise ConfigError(
+                    f"--scheduler {scheduler}: no Dask scheduler reached "
+                    f"({type(exc).__name__}: {exc})"
+                ) from None
         info = self.client.scheduler_info()
         self.n_workers = max(1, sum(w.get("nthreads", 1) for w in info["workers"].values()))
         self._futures: dict = {}

@@ -101,12 +101,16 @@ def map_axes(frame, axes: list[str], x: str | None = None, y: str | None = None)
         and np.issubdtype(frame[a].dtype, np.number)
         and frame[a].nunique() > 1
     ]
-    for name in (x, y):
+    if frame.empty:
+        raise ValueError("the sweep folder has no results yet (results/ is empty or missing)")
+    for which, name in (("x", x), ("y", y)):
         if name is not None and name not in numeric:
             raise ValueError(
-                f"{name!r}: not a numeric axis of the sweep with 2+ values "
-                f"(those are: {', '.join(numeric) or 'none'})"
+                f"{which} (--{which}) = {name!r}: not a numeric axis of the sweep with 2+ "
+                f"values (those are: {', '.join(numeric) or 'none'})"
             )
+    if x is not None and x == y:
+        raise ValueError(f"x and y (--x, --y) are the same axis, {x!r}: a map needs two")
     if x is None:
         rest = [a for a in numeric if a != y]
         delays = [a for a in rest if "delay" in a]

@@ -148,6 +148,21 @@ def _parts(out_dir: str | Path) -> list[Path]:
     return sorted(p for p in folder.glob("part-*.parquet"))
 
 
+def _read_part(path: Path, columns: list[str] | None = None) -> pa.Table:
+    """One results file; a ConfigError naming it if it cannot be read (a damaged file).
+
+    The parts are written atomically, so a damaged one was damaged afterwards;
+    its rows are not guessed at: the message says how to run its tasks again.
+    """
+    try:
+        return pq.read_table(path, columns=columns)
+    except (pa.ArrowException, OSError) as exc:
+        raise ConfigError(
+            f"{path}: not a readable results file ({type(exc).__name__}: {exc}); move it out of "
+            f"the folder and run the sweep again to redo its tasks"
+        ) from None
+
+
 def finished_ids(out_dir: str | Path) -> set[str]:
     """Return the ids of the tasks whose rows are already in the folder.
 
@@ -162,7 +177,7 @@ def finished_ids(out_dir: str | Path) -> set[str]:
     """
     ids: set[str] = set()
     for p in _parts(out_dir):
-        ids.update(pq.read_table(p, columns=["task_id"]).column(0).to_pylist())
+        ids.update(_read_part(p, columns=["task_id"]).column(0).to_pylist())
     return ids
 
 
@@ -182,7 +197,7 @@ def read_rows(out_dir: str | Path) -> pa.Table | None:
     parts = _parts(out_dir)
     if not parts:
         return None
-    table = pa.concat_tables([pq.read_table(p) for p in parts], promote_options="permissive")
+    table = pa.concat_tables([_read_part(p) for p in parts], promote_options="permissive")
     ids = table.column("task_id").to_pylist()
     seen: set[str] = set()
     keep = []

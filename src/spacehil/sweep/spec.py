@@ -50,7 +50,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
@@ -387,7 +386,7 @@ def load_sweep(source: str | Path | dict | SweepSpec) -> SweepSpec:
         Naming the field: ``base``, ``set``, ``axes.NAME``, ``sampling.n``, ...
     """
     from ..compensation import strategy_names
-    from ..config import load_scenario
+    from ..config import load_scenario, read_toml
 
     if isinstance(source, SweepSpec):
         return source
@@ -397,12 +396,7 @@ def load_sweep(source: str | Path | dict | SweepSpec) -> SweepSpec:
     else:
         path = Path(source)
         where = str(path)
-        if not path.is_file():
-            raise ConfigError(f"sweep file not found: {path}")
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+        data = read_toml(path, "sweep file")
         folder = path.parent
         data.setdefault("name", path.stem)
     pre = f"{where}: "
