@@ -48,14 +48,27 @@ def _non_negative(value: float) -> float:
 
 
 def _address(value: str | None) -> str | None:
-    """A ``HOST:PORT`` option, checked here so that a bad one is named (None: not given)."""
+    """The emulator's ``HOST:PORT`` options, checked here so that a bad one is named."""
     if value is None:
         return None
     from .hw.net import parse_address
 
     try:
         parse_address(value)
-    except ValueError as exc:  # ConfigError is one
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from None
+    return value
+
+
+def _rig_address(value: str | None) -> str | None:
+    """``hil``'s rig addresses (``HOST:PORT``, ``:PORT`` or ``PORT``), as the runner parses them."""
+    if value is None:
+        return None
+    from .rt.runner import parse_address
+
+    try:
+        parse_address(value)
+    except ConfigError as exc:
         raise typer.BadParameter(str(exc)) from None
     return value
 
@@ -863,12 +876,14 @@ def hil(
     ] = False,
     rsi_bind: Annotated[
         str | None,
-        typer.Option("--rsi-bind", help="the rig: RSI server address HOST:PORT", callback=_address),
+        typer.Option(
+            "--rsi-bind", help="the rig: RSI server address HOST:PORT", callback=_rig_address
+        ),
     ] = None,
     netft: Annotated[
         str | None,
         typer.Option(
-            "--netft", help="the rig: Net F/T sensor address HOST:PORT", callback=_address
+            "--netft", help="the rig: Net F/T sensor address HOST:PORT", callback=_rig_address
         ),
     ] = None,
     rsi_peer: Annotated[
@@ -877,7 +892,7 @@ def hil(
             "--rsi-peer",
             help="the rig: the robot controller's HOST:PORT (port 0: any of its ports); "
             "packets from others are dropped (default: the first sender)",
-            callback=_address,
+            callback=_rig_address,
         ),
     ] = None,
     netft_bind: Annotated[
@@ -886,7 +901,7 @@ def hil(
             "--netft-bind",
             help="the rig: local HOST:PORT of the Net F/T client (default: a free port on the "
             "interface the route to the sensor takes)",
-            callback=_address,
+            callback=_rig_address,
         ),
     ] = None,
     realtime: Annotated[
