@@ -118,7 +118,11 @@ def markdown_versus(table: dict, ours: str = "hifi") -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="docs/fidelity.json", help="where the measured table goes")
+    ap.add_argument(
+        "--out",
+        help="where the measured table goes (default docs/fidelity.json, with --noise-off "
+        "docs/fidelity_noise_off.json)",
+    )
     ap.add_argument(
         "--noise-off",
         action="store_true",
@@ -148,7 +152,8 @@ def main() -> None:
                 table.setdefault(sc, {}).setdefault(st, {})[f"{delay:g}"] = c
             print(sc, delay, "done", flush=True)
     table["_wall_s"] = time.perf_counter() - t0
-    Path(args.out).write_text(json.dumps(table, indent=1))
+    out = args.out or ("docs/fidelity_noise_off.json" if args.noise_off else "docs/fidelity.json")
+    Path(out).write_text(json.dumps(table, indent=1))
 
 
 if __name__ == "__main__":

@@ -54,6 +54,10 @@ def _invoke(argv: list[str]):
         (["soak", VW, "--seed", "-1"], "'--seed'"),
         (["soak", VW, "--segment", "0"], "'--segment': must be a finite number > 0"),
         (["faults", VW, "--kinds", ""], "kinds: unknown fault kind ''"),
+        (
+            ["faults", VW, "--kinds", "sensor_nan", "--strategies", "paper,nosuch"],
+            "strategies: 'nosuch' is not a known strategy",
+        ),  # before the paper case runs
         (["bench", "--quick", "--strategy", "nosuch"], "--strategy 'nosuch': not a known"),
     ],
 )
@@ -171,8 +175,13 @@ def test_a_log_without_a_complete_tick_is_not_replayed(tmp_path):
 
 
 def test_identify_delay_says_what_is_missing(tmp_path):
-    res = _invoke(["identify-delay", str(tmp_path / "nope")])
-    assert res.exit_code == 2 and f"{tmp_path / 'nope'}: not found" in _flat(res.output)
+    spaced = tmp_path / "a b" / "nope"
+    res = _invoke(["identify-delay", str(spaced)])
+    assert res.exit_code == 2
+    assert f"{spaced}: no such file (a HIL log or" in _flat(res.output), res.output
+    res = _invoke(["identify-delay", str(tmp_path)])
+    assert res.exit_code == 2
+    assert "a folder without hil_log.arrows or timeseries.parquet" in _flat(res.output)
 
 
 def test_report_says_which_run_folder_is_missing(tmp_path):

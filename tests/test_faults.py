@@ -271,6 +271,28 @@ def test_the_faults_command_refuses_a_bad_port_before_any_case(tmp_path, value):
     assert "Traceback" not in res.output and not (tmp_path / "faults.json").exists()
 
 
+def test_close_rig_releases_an_emulated_rig_that_run_hil_never_opened(tmp_path):
+    """The RSI side of an emulated rig is open before ``run_hil``; a run that raises before
+    opening the driver (here a bad limit) must not leave its socket bound."""
+    import socket
+
+    from spacehil.faults.matrix import close_rig
+    from spacehil.hw.emulator import emulated_rig
+    from spacehil.rt.runner import run_hil
+
+    sc = spacehil.load_scenario(SCENARIO)
+    emu, drv = emulated_rig(sc)
+    held = [drv.rsi.address, emu.netft_address]
+    with pytest.raises(TypeError):
+        run_hil(sc, drv, 0.1, tmp_path / "hil", limits={"no_such_limit": 1})
+    assert drv.rsi.address == held[0]  # still open: run_hil raised before its own open
+    assert close_rig(drv, emu) == (None, None)
+    assert drv.rsi.address is None and emu.netft_address is None
+    for addr in held:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(addr)  # free again
+
+
 # -- the matrix ---------------------------------------------------------------------
 
 SUBSET = [

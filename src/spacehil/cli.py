@@ -76,7 +76,9 @@ def _rig_address(value: str | None) -> str | None:
 def _host(value: str) -> str:
     """The live page's bind address: not empty (an empty one would bind every interface)."""
     if not value.strip():
-        raise typer.BadParameter("must be a host name or address (127.0.0.1 by default), got ''")
+        raise typer.BadParameter(
+            f"must be a host name or address (127.0.0.1 by default), got {value!r}"
+        )
     return value
 
 
@@ -1024,14 +1026,6 @@ def replay(
         raise typer.Exit(1)
 
 
-def _not_found(exc: FileNotFoundError) -> str:
-    """A missing file's message with its reason (a bare ``FileNotFoundError(path)`` has none)."""
-    text = str(exc)
-    if exc.filename is not None:
-        return f"{exc.filename}: {exc.strerror or 'not found'}"
-    return text if " " in text.strip() else f"{text}: not found"
-
-
 @app.command("identify-delay")
 def identify_delay_cmd(
     log: Annotated[
@@ -1046,10 +1040,7 @@ def identify_delay_cmd(
 
     try:
         fit = identify_delay(log, max_delay_s=max_delay)
-    except FileNotFoundError as exc:
-        err_console.print(f"[red]error:[/red] {escape(_not_found(exc))}")
-        raise typer.Exit(2) from None
-    except (ValueError, KeyError) as exc:
+    except (FileNotFoundError, ValueError, KeyError) as exc:
         err_console.print(f"[red]error:[/red] {escape(str(exc))}")
         raise typer.Exit(2) from None
     h_ms = fit.sample_period_s * 1e3

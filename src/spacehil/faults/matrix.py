@@ -414,7 +414,6 @@ def _run_once(sc, kind, severity, strategy, out_dir, port, run_s, onset_s, cycle
     limits = {"max_robot_age_ticks": max_age_ticks, "max_sensor_age_ticks": max_age_ticks}
     emu = None
     drv = None
-    hil = False  # whether run_hil was reached (it closes the driver)
     try:
         if path == "emulator":
             from ..hw.emulator import emulated_rig
@@ -427,7 +426,6 @@ def _run_once(sc, kind, severity, strategy, out_dir, port, run_s, onset_s, cycle
             inj = SimFaults([fault], sc)
             drv = SimDriver(sc, pacing="robot", cycle_s=cycle_s, lockstep=True, tamper=inj)
         watch = _Watch(drv, _keys_for(kind), n_reads)
-        hil = True
         res = run_hil(sc, watch, run_s, out_dir, realtime=False, quiet=True, limits=limits,
                       first_packet_timeout_s=10.0, linger_s=0.05)  # fmt: skip
         if emu is not None:
@@ -454,7 +452,7 @@ def _run_once(sc, kind, severity, strategy, out_dir, port, run_s, onset_s, cycle
         row["error"] = f"{type(exc).__name__}: {exc}"
         row["traceback"] = traceback.format_exc()[-2000:]
     finally:
-        drv_err, emu_err = close_rig(drv, emu, closed_by_runner=hil)
+        drv_err, emu_err = close_rig(drv, emu)
         if drv_err:
             row.setdefault("error", drv_err)
         if emu_err:
@@ -464,17 +462,19 @@ def _run_once(sc, kind, severity, strategy, out_dir, port, run_s, onset_s, cycle
     return row
 
 
-def close_rig(drv, emu, closed_by_runner: bool) -> tuple[str | None, str | None]:
-    """Close a case's driver (unless ``run_hil`` did) and stop its emulator, whatever happens.
+def close_rig(drv, emu) -> tuple[str | None, str | None]:
+    """Close a case's driver and stop its emulator, whatever happened before.
+
+    ``run_hil`` closes the driver once it has opened it, but not when it
+    raises before (a bad limit, a pre-roll fault), and the emulated rig's RSI
+    side is open from :func:`~spacehil.hw.emulator.emulated_rig` on: so the
+    driver is closed here in any case (a second close is a no-op for every
+    driver), else its sockets would stay bound.
 
     Parameters
     ----------
     drv : Driver or None
-        The rig driver; ``run_hil`` closes it once it was reached, else its
-        sockets would stay bound for the next case on the same port.
     emu : RigEmulator or None
-    closed_by_runner : bool
-        Whether ``run_hil`` was reached (and so closed ``drv``).
 
     Returns
     -------
@@ -482,7 +482,7 @@ def close_rig(drv, emu, closed_by_runner: bool) -> tuple[str | None, str | None]
         The driver's and the emulator's error, as ``"driver: ..."`` / ``"emulator: ..."``.
     """
     errors: list[str | None] = [None, None]
-    if drv is not None and not closed_by_runner:
+    if drv is not None:
         try:
             drv.close()
         except Exception as exc:  # noqa: BLE001 - reported by the caller
@@ -594,8 +594,14 @@ def run_matrix(
     for v in severities:
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= 3:
             raise ValueError(f"severities: each must be 1, 2 or 3, got {v!r}")
+    from ..compensation import strategy_names
     from ..hw.emulator import check_rig_port
 
+    for st in strategies:
+        if st not in strategy_names():
+            raise ValueError(
+                f"strategies: {st!r} is not a known strategy; known: {', '.join(strategy_names())}"
+            )
     check_rig_port(port, "port (--port)")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

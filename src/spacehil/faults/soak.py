@@ -325,7 +325,7 @@ def run_soak(
         emu = None
         drv = None
         res = None
-        hil = False  # whether run_hil was reached (it closes the driver)
+        hil = False  # whether run_hil was reached (a ValueError before it is the configuration's)
         t_return = None
         t_seg = time.perf_counter()
         try:
@@ -346,7 +346,7 @@ def run_soak(
             if isinstance(exc, ValueError) and not hil:  # the configuration's: the soak ends
                 config_error = exc
         finally:
-            for err in close_rig(drv, emu, closed_by_runner=hil):
+            for err in close_rig(drv, emu):
                 if err:
                     rec.setdefault("error", err)
             gc.unfreeze()  # the segment's freeze (the runner's, when realtime, is undone by it)

@@ -401,6 +401,10 @@ def load_series(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
     import pyarrow.parquet as pq
 
     parquet = p / "timeseries.parquet" if p.is_dir() else p
+    if not parquet.is_file():
+        what = f"{p}: a folder without {LOG_NAME} or timeseries.parquet" if p.is_dir() else (
+            f"{p}: no such file")  # fmt: skip
+        raise FileNotFoundError(f"{what} (a HIL log or an offline result is needed)")
     table = pq.read_table(parquet)
     columns = {n: table.column(n).to_numpy() for n in table.column_names}
     meta = table.schema.metadata or {}
