@@ -39,7 +39,7 @@ from typing import Any
 
 from . import __version__
 from .compensation import strategy_names
-from .config import Scenario, load_scenario
+from .config import Scenario, as_scenario
 from .errors import ConfigError, SpacehilError
 from .metrics import collision_table, truth_collision_table
 from .runner import RunResult, _v0, simulate_scenario_truth
@@ -462,7 +462,8 @@ def compare(
         sc = scenario.with_updates(**updates) if updates else scenario
     else:
         source = str(scenario)
-        sc = load_scenario(scenario, **updates)
+        sc = as_scenario(scenario)
+        sc = sc.with_updates(**updates) if updates else sc
     names = parse_strategies(strategies)
     expanded = sc.expand()  # validates every point before anything is written
     say = progress or (lambda _msg: None)

@@ -374,7 +374,7 @@ class Scenario(_Model):
     name: str = "scenario"
     description: str = ""
     duration_s: PosFloat = 20.0
-    sample_time_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.001
+    sample_time_s: Annotated[float, Field(gt=0.0, le=0.1, allow_inf_nan=False)] = 0.001
     strategy: str = "none"
     seed: Annotated[int, Field(ge=0)] = 0
     target: TargetConfig = TargetConfig()
@@ -443,6 +443,11 @@ class Scenario(_Model):
         n = self.duration_s / self.sample_time_s
         if not math.isfinite(n) or n > 2**31:
             raise ValueError(f"duration_s / sample_time_s = {n:.3g} ticks is too many")
+        if round(n) < 1:
+            raise ValueError(
+                f"duration_s = {self.duration_s:g} s is less than one tick "
+                f"(sample_time_s = {self.sample_time_s:g} s)"
+            )
         ident = getattr(self.compensation, "identification", None)
         for field, value, most in (
             ("sensor_delay_s", getattr(ident, "sensor_delay_s", None), MAX_DELAY_TICKS),
@@ -614,6 +619,12 @@ def load_scenario(path: str | Path, /, **updates: Any) -> Scenario:
     A sweep is validated point by point here, so a bad value fails at load
     time, naming the swept field and the value.
     """
+    if not isinstance(path, str | Path):
+        raise ConfigError(
+            f"path: expected the path of a TOML scenario file, got {type(path).__name__}"
+            + (" (a Scenario needs no loading: sc.with_updates(...))" if isinstance(path, Scenario)
+               else "")
+        )  # fmt: skip
     p = Path(path)
     data = read_toml(p)
     sc = scenario_from_dict(data, source=str(p))
@@ -626,6 +637,25 @@ def load_scenario(path: str | Path, /, **updates: Any) -> Scenario:
             except ConfigError as exc:
                 raise ConfigError(f"{p}: sweep {sc.sweep.parameter} = {value!r}: {exc}") from None
     return sc
+
+
+def as_scenario(scenario) -> Scenario:
+    """A :class:`Scenario` as given, or loaded from a TOML file's path.
+
+    Raises
+    ------
+    spacehil.errors.ConfigError
+        For anything else (``scenario: expected ...``), or a file that does
+        not load (:func:`spacehil.config.load_scenario`).
+    """
+    if isinstance(scenario, Scenario):
+        return scenario
+    if isinstance(scenario, str | Path):
+        return load_scenario(scenario)
+    raise ConfigError(
+        f"scenario: expected a Scenario or the path of a TOML file, got {type(scenario).__name__} "
+        "(a dict: spacehil.config.scenario_from_dict)"
+    )
 
 
 def deg(v) -> np.ndarray:

@@ -38,8 +38,8 @@ import numpy as np
 from . import __version__
 from ._compile import start_side_compile
 from .compensation import get_strategy
-from .config import Scenario, load_scenario
-from .errors import RunFault
+from .config import Scenario, as_scenario
+from .errors import ConfigError, RunFault
 from .logsink import make_sink
 from .metrics import (
     collision_table,
@@ -119,6 +119,27 @@ def _compile_notice(quiet: bool) -> threading.Timer | None:
     return timer
 
 
+def check_truth_argument(truth, sc: Scenario) -> None:
+    """Refuse a ``truth`` that is neither a bool nor a ground truth of this run's length.
+
+    A :class:`~spacehil.truth.TruthResult` is reused as it is (the caller
+    vouches that it is the same scenario's: the truth does not depend on the
+    strategy or the robot's delay); one of another length would misalign every
+    figure and fail only when the result is saved.
+    """
+    if truth is True or truth is False:
+        return
+    if not isinstance(truth, TruthResult):
+        raise ConfigError(
+            f"truth: expected True, False or a TruthResult, got {type(truth).__name__}"
+        )
+    if len(truth.t_s) != sc.n_ticks:
+        raise ConfigError(
+            f"truth: a ground truth of {len(truth.t_s)} ticks for a run of {sc.n_ticks} "
+            f"(duration_s = {sc.duration_s:g} s): not this scenario's"
+        )
+
+
 def run(
     scenario: Scenario | str | Path,
     strategy: str | None = None,
@@ -167,11 +188,12 @@ def run(
         When the loop stops at a fault (unreachable pose, joint limit, ...);
         ``exc.partial`` is a RunResult of everything computed until then.
     """
-    sc = load_scenario(scenario) if not isinstance(scenario, Scenario) else scenario
+    sc = as_scenario(scenario)
     if strategy is not None:
         updates = {"strategy": strategy, **updates}
     if updates:
         sc = sc.with_updates(**updates)
+    check_truth_argument(truth, sc)
     chunk = CHUNK_TICKS  # read at each call (tests shorten it)
     session = Session(sc, noise_thread=noise_thread, chunk_ticks=chunk)
     sink = make_sink(log, sc, session.n_ticks, chunk_ticks=chunk)
@@ -223,7 +245,7 @@ def run_sweep(
 
     A scenario without a sweep gives one point with an empty label.
     """
-    sc = load_scenario(scenario) if not isinstance(scenario, Scenario) else scenario
+    sc = as_scenario(scenario)
     return [(label, run(point, strategy, **kwargs)) for label, point in sc.expand()]
 
 

@@ -17,10 +17,11 @@ from pydantic_core import InitErrorDetails, PydanticCustomError
 
 __all__ = ["SectionModel", "PosFloat", "NonNegFloat", "Finite", "Vec3"]
 
-Vec3 = tuple[float, float, float]
 PosFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
+#: a 3-vector of finite numbers (a NaN in a position or a velocity would reach the dynamics)
+Vec3 = tuple[Finite, Finite, Finite]
 
 
 def _numeric(annotation: Any) -> bool:

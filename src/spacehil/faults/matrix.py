@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import Scenario, load_scenario
+from ..config import Scenario, as_scenario
 from .inject import EmulatorFaults, SimFaults
 from .schedule import (
     CONTROLLER_KINDS,
@@ -586,7 +586,7 @@ def run_matrix(
     list of dict
         The rows (:data:`ROW_FIELDS`).
     """
-    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    sc = as_scenario(scenario)
     kinds = tuple(kinds or KINDS)
     for k in kinds:
         if k not in KINDS:

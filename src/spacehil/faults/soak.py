@@ -50,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import Scenario, load_scenario
+from ..config import Scenario, as_scenario
 from ..errors import ConfigError
 from .inject import EmulatorFaults
 from .matrix import (
@@ -286,7 +286,7 @@ def run_soak(
     from ..hw.emulator import check_rig_port, emulated_rig
     from ..rt.runner import run_hil
 
-    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    sc = as_scenario(scenario)
     check_soak_parameters(sc, duration_s, every_s, segment_s, cycle_s)
     check_rig_port(port, "port (--port)")
     sc = sc.with_updates(strategy=strategy, duration_s=max(sc.duration_s, segment_s + 1.0))

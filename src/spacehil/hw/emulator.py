@@ -86,7 +86,6 @@ import select
 import socket
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -298,10 +297,9 @@ class RigEmulator:
         faults=None,
         align_noise: bool = True,
     ):
-        from ..config import load_scenario
+        from ..config import as_scenario
 
-        if isinstance(scenario, str | Path):
-            scenario = load_scenario(scenario)
+        scenario = as_scenario(scenario)
         self.scenario = scenario
         self.rsi = rsi or RsiConfig()
         self.cycle_s = float(cycle_s)
@@ -955,7 +953,7 @@ def emulated_rig(scenario, *, port: int = 0, cycle_s: float = 0.004, open_timeou
 
     Parameters
     ----------
-    scenario : spacehil.config.Scenario
+    scenario : spacehil.config.Scenario, str or pathlib.Path
     port : int
         0 (the default): every socket on a port the OS assigns. The emulator's
         sockets are bound and the driver's RSI socket is open on return, so
@@ -986,9 +984,11 @@ def emulated_rig(scenario, *, port: int = 0, cycle_s: float = 0.004, open_timeou
     RigError
         When a socket cannot be bound; nothing is left bound.
     """
+    from ..config import as_scenario
     from .rig import make_driver
 
     check_rig_port(port)
+    scenario = as_scenario(scenario)
     if port:
         rsi, ft = f"{LOOPBACK}:{port}", f"{LOOPBACK}:{port + 1}"
         emu = RigEmulator(scenario, rsi_peer=rsi, netft_bind=ft, cycle_s=cycle_s,

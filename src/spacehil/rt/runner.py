@@ -100,7 +100,7 @@ import numpy as np
 from .. import __version__
 from .._jit import kernel
 from ..boundary import RATES_VALID, ROBOT_VALID, SENSOR_VALID, Command, Measurement
-from ..config import Scenario, load_scenario
+from ..config import Scenario, as_scenario
 from ..errors import ConfigError, RunFault
 from ..hw.base import CLOCK_PACED, ROBOT_PACED
 from ..logcols import col
@@ -463,7 +463,7 @@ def run_hil(
         What the driver raised (after the stop was sent, the log completed and
         the summary written: ``safety_stop`` says ``DRIVER_ERROR``).
     """
-    sc = load_scenario(scenario) if not isinstance(scenario, Scenario) else scenario
+    sc = as_scenario(scenario)
     if strategy is not None:
         updates = {"strategy": strategy, **updates}
     if updates:

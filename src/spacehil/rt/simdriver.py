@@ -57,7 +57,7 @@ from pathlib import Path
 import numpy as np
 
 from ..boundary import Command, Measurement
-from ..config import Scenario, load_scenario
+from ..config import Scenario, as_scenario
 from ..facility.sensor import standard_normal_into
 from ..facility.sim import read as _facility_read
 from ..facility.sim import write as _facility_write
@@ -120,7 +120,7 @@ class SimDriver:
         seed: int | None = None,
         tamper: Callable | None = None,
     ):
-        sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+        sc = as_scenario(scenario)
         if pacing not in (CLOCK_PACED, ROBOT_PACED):
             raise ValueError(f"pacing must be {CLOCK_PACED!r} or {ROBOT_PACED!r}, got {pacing!r}")
         dt = sc.sample_time_s

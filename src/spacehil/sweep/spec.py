@@ -393,12 +393,17 @@ def load_sweep(source: str | Path | dict | SweepSpec) -> SweepSpec:
     folder = None
     if isinstance(source, dict):
         data, where = dict(source), "<dict>"
-    else:
+    elif isinstance(source, str | Path):
         path = Path(source)
         where = str(path)
         data = read_toml(path, "sweep file")
         folder = path.parent
         data.setdefault("name", path.stem)
+    else:
+        raise ConfigError(
+            f"sweep: expected a SweepSpec, a dict or the path of a TOML file, got "
+            f"{type(source).__name__}"
+        )
     pre = f"{where}: "
     try:
         spec = SweepSpec.model_validate(data)
