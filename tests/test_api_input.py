@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+import shutil
 from pathlib import Path
 
 import pytest
 
 import spacehil
 import spacehil.compare
+import spacehil.hw.emulator
 import spacehil.schema
 import spacehil.sweep
 from spacehil.config import Scenario
@@ -78,3 +80,136 @@ def test_the_truth_argument_is_a_bool_or_a_ground_truth_of_the_runs_length():
         spacehil.run(VW, duration_s=0.5, truth=short.truth)
     again = spacehil.run(VW, duration_s=0.1, strategy="paper", truth=short.truth)
     assert again.truth is short.truth  # the same scenario's: reused as it is
+
+
+def test_a_bad_plug_in_is_refused_before_it_is_registered(tmp_path):
+    """In a child process (a registration is for the process's life): each bad strategy is
+    refused naming what is wrong, and ``none`` still runs afterwards."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "bad_plugins.py"
+    script.write_text(f"""
+import dataclasses, sys
+sys.path.insert(0, {str(ROOT / "tests")!r})
+import spacehil
+from spacehil.compensation import register_strategy
+from plugin_toy import TOY
+bad = [
+    (dict(name="toy2", code=121, step=None), "step must be callable"),
+    (dict(name="toy3", code=100.5), "code must be a whole number"),
+    (dict(name="toy4", code=122, config=int), "config must be a spacehil.schema.SectionModel"),
+    (dict(name="toy5", code=123, build=5), "build must be callable"),
+]
+for changes, why in bad:
+    try:
+        register_strategy(dataclasses.replace(TOY, **changes))
+    except ValueError as exc:
+        assert why in str(exc), (why, str(exc))
+    else:
+        raise SystemExit(f"accepted: {{changes}}")
+try:
+    register_strategy("toy")
+except ValueError as exc:
+    assert "expected a Strategy, got str" in str(exc), str(exc)
+res = spacehil.run({str(VW)!r}, "none", duration_s=0.2, truth=False)
+print("none ran", res.summary["ticks"])
+""")
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=300)  # fmt: skip
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "none ran 200" in proc.stdout
+
+
+def test_run_hil_and_the_drivers_name_a_bad_argument(tmp_path):
+    from spacehil.rt.runner import run_hil
+    from spacehil.rt.simdriver import SimDriver
+
+    for kw, msg in [
+        ({"duration_s": math.nan}, r"^duration_s: must be a finite number of at least one tick"),
+        ({"duration_s": 0.0}, r"^duration_s: must be a finite number of at least one tick"),
+        ({"duration_s": 1e12}, r"^duration_s: 1e\+12 s is too many ticks"),
+        ({"flush_s": -1.0}, r"^flush_s: must be a finite number >= 0"),
+        ({"spin_margin_us": math.nan}, r"^spin_margin_us: must be a finite number >= 0"),
+        ({"limits": 5}, r"^limits: expected a MonitorLimits or a dict"),
+        ({"limits": {"bogus": 1}}, r"^limits: unknown \['bogus'\]"),
+    ]:
+        with pytest.raises(ConfigError, match=msg):
+            run_hil(VW, None, out_dir=tmp_path / "hil", **kw)
+    assert not (tmp_path / "hil").exists()
+    with pytest.raises(ConfigError, match=r"^cycle_s: must be a finite number > 0, got nan"):
+        SimDriver(VW, cycle_s=math.nan)
+    with pytest.raises(ConfigError, match=r"^cycle_s: must be a finite number > 0, got inf"):
+        spacehil.hw.emulator.RigEmulator(VW, cycle_s=math.inf)
+
+
+def test_the_log_argument_of_run_names_what_is_wrong(tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    for log, msg in [("MEMORY", r"'memory' or 'none' \(lower case\)"), ("", r"'memory' or 'none'"),
+                     (tmp_path, r"is a folder; a Parquet file's path"),
+                     (afile / "x.parquet", r"lies inside .*afile, a file")]:  # fmt: skip
+        with pytest.raises(ConfigError, match=rf"^log: .*{msg}"):
+            spacehil.run(VW, duration_s=0.1, truth=False, log=log)
+    assert not (tmp_path / "MEMORY").exists()
+
+
+def test_load_result_names_a_damaged_result(tmp_path):
+    from spacehil.results import load_result
+
+    good = tmp_path / "good"
+    spacehil.run(VW, duration_s=0.1, truth=False).save(good, plots=False)
+    assert load_result(good).summary["ticks"] == 100
+    with pytest.raises(ConfigError, match=r"no such result folder"):
+        load_result(tmp_path / "nope")
+    with pytest.raises(ConfigError, match=r"is a file, not a result folder"):
+        load_result(good / "summary.json")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ConfigError, match=r"not a result folder \(no summary.json\)"):
+        load_result(tmp_path / "empty")
+    damages = [
+        ("summary.json", b'{"ticks": 1', r"summary.json: not valid JSON"),
+        ("summary.json", b"\xff\xfe", r"summary.json: not valid JSON"),
+        ("summary.json", b"[1, 2]", r"not a run's summary \(a list\)"),
+        ("timeseries.parquet", b"junk", r"not a readable Parquet file"),
+    ]
+    for i, (name, content, msg) in enumerate(damages):
+        bad = tmp_path / f"bad_{i}"
+        shutil.copytree(good, bad)
+        (bad / name).write_bytes(content)
+        with pytest.raises(ConfigError, match=msg):
+            load_result(bad)
+
+
+def test_sweep_keywords_and_a_step_axis_are_checked_before_anything_runs(tmp_path):
+    from spacehil.sweep import load_sweep, sweep
+
+    spec = {"base": str(VW), "axes": {"strategy": ["none"]}, "set": {"duration_s": 0.2}}
+    for kw, msg in [
+        ({"batch_size": -1}, r"^batch_size: must be a whole number >= 1"),
+        ({"workers": 2.5}, r"^workers: must be a whole number >= 1"),
+        ({"workers": 0}, r"^workers: must be a whole number >= 1"),
+        ({"progress": "x"}, r"^progress: must be True, False or a callable"),
+    ]:
+        with pytest.raises(ConfigError, match=msg):
+            sweep(spec, tmp_path / "sw", **kw)
+    assert not (tmp_path / "sw").exists()
+    tiny = {"base": str(VW), "axes": {"robot.transport_delay_s": {"from": 0.0, "to": 0.01,
+                                                                  "step": 1e-12}}}  # fmt: skip
+    with pytest.raises(ConfigError, match=r"step: 1e-12 gives more than 100000 values"):
+        load_sweep(tiny)
+
+
+def test_a_damaged_sweep_manifest_beside_results_is_not_overwritten(tmp_path):
+    from spacehil.sweep import read_sweep, sweep
+
+    spec = {"base": str(VW), "axes": {"strategy": ["none"]}, "set": {"duration_s": 0.2}}
+    out = tmp_path / "sw"
+    sweep(spec, out)
+    (out / "sweep.json").write_text("{ not json")
+    with pytest.raises(ConfigError, match=r"sweep.json: not valid JSON .*beside results"):
+        sweep(spec, out)
+    assert (out / "sweep.json").read_text() == "{ not json"
+    (out / "sweep.json").write_text('{"kind": "spacehil.sweep"}')
+    with pytest.raises(ConfigError, match=r"no 'sweep' entry"):
+        read_sweep(out)

@@ -283,7 +283,7 @@ def test_close_rig_releases_an_emulated_rig_that_run_hil_never_opened(tmp_path):
     sc = spacehil.load_scenario(SCENARIO)
     emu, drv = emulated_rig(sc)
     held = [drv.rsi.address, emu.netft_address]
-    with pytest.raises(TypeError):
+    with pytest.raises(ConfigError, match=r"^limits: unknown \['no_such_limit'\]"):
         run_hil(sc, drv, 0.1, tmp_path / "hil", limits={"no_such_limit": 1})
     assert drv.rsi.address == held[0]  # still open: run_hil raised before its own open
     assert close_rig(drv, emu) == (None, None)

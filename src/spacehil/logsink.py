@@ -303,5 +303,17 @@ def make_sink(
     if isinstance(log, str) and log == "none":
         return NullSink()
     if isinstance(log, str | Path):
-        return ParquetSink(Path(log), scenario, n_ticks, chunk_ticks)
+        p = Path(log)
+        if isinstance(log, str) and log.strip().lower() in ("memory", "none", ""):
+            raise ConfigError(
+                f"log: 'memory' or 'none' (lower case), or a Parquet path, got {log!r}"
+            )
+        if p.is_dir():
+            raise ConfigError(f"log: {p} is a folder; a Parquet file's path is needed")
+        parent = p.parent
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
+        if not parent.is_dir():
+            raise ConfigError(f"log: {p} lies inside {parent}, a file")
+        return ParquetSink(p, scenario, n_ticks, chunk_ticks)
     raise ConfigError(f"log must be 'memory', 'none' or a Parquet path, got {log!r}")

@@ -138,12 +138,45 @@ class LoadedResult:
 
 
 def load_result(path: str | Path) -> LoadedResult:
-    """Read ``summary.json`` and ``timeseries.parquet`` of a result directory."""
+    """Read ``summary.json`` and ``timeseries.parquet`` of a result directory.
+
+    Raises
+    ------
+    spacehil.errors.ConfigError
+        Naming the folder or the file and what is wrong with it (missing,
+        not a folder, not valid JSON or Parquet, no units), so that a damaged
+        result is told apart from a bug.
+    """
+    import pyarrow as pa
+
+    from .errors import ConfigError
+
     p = Path(path)
-    summary = json.loads((p / "summary.json").read_text())
-    table = pq.read_table(p / "timeseries.parquet")
+    if not p.is_dir():
+        why = "is a file, not a result folder" if p.exists() else "no such result folder"
+        raise ConfigError(f"{p}: {why} (spacehil run ... --out DIR writes one)")
+    for name in ("summary.json", "timeseries.parquet"):
+        if not (p / name).is_file():
+            raise ConfigError(f"{p}: not a result folder (no {name})")
+    try:
+        summary = json.loads((p / "summary.json").read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p / 'summary.json'}: not valid JSON: {exc}") from None
+    if not isinstance(summary, dict):
+        raise ConfigError(f"{p / 'summary.json'}: not a run's summary (a {type(summary).__name__})")
+    try:
+        table = pq.read_table(p / "timeseries.parquet")
+    except (pa.ArrowException, OSError) as exc:
+        raise ConfigError(
+            f"{p / 'timeseries.parquet'}: not a readable Parquet file: {exc}"
+        ) from None
     meta = table.schema.metadata or {}
-    units = json.loads(meta.get(b"spacehil.units", b"{}"))
+    try:
+        units = json.loads(meta.get(b"spacehil.units", b"{}"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(
+            f"{p / 'timeseries.parquet'}: its units metadata is not JSON: {exc}"
+        ) from None
     series = {name: table.column(name).to_numpy() for name in table.column_names}
     return LoadedResult(p, summary, series, units)
 
@@ -179,9 +212,9 @@ def read_json_manifest(folder: str | Path, name: str, kind: str, what: str, make
     if not path.is_file():
         raise ConfigError(f"{folder}: not {what} (no {name}; make one with `{make}`)")
     try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not valid JSON: {exc}") from None
-    if data.get("kind") != kind:
+    if not isinstance(data, dict) or data.get("kind") != kind:
         raise ConfigError(f"{path}: not a {kind.replace('.', ' ')} manifest")
     return data

@@ -210,8 +210,28 @@ def register_strategy(strategy: Strategy) -> Strategy:
     Raises
     ------
     ValueError
-        For a name or code already taken, or a code below 100.
+        For a name or code already taken, a code below 100 or not a whole
+        number, a ``step``, ``build`` or ``init`` that is not callable, or a
+        ``config`` that is not a section model; checked before anything is
+        registered, so that a bad plug-in leaves every other strategy as it was.
     """
+    from ..schema import SectionModel
+
+    if not isinstance(strategy, Strategy):
+        raise ValueError(f"strategy: expected a Strategy, got {type(strategy).__name__}")
+    if isinstance(strategy.code, bool) or not isinstance(strategy.code, int):
+        raise ValueError(f"strategy {strategy.name!r}: code must be a whole number, got "
+                         f"{strategy.code!r}")  # fmt: skip
+    for attr in ("step", "build", "init"):
+        fn = getattr(strategy, attr)
+        if (fn is not None or attr == "step") and not callable(fn):
+            raise ValueError(f"strategy {strategy.name!r}: {attr} must be callable, got {fn!r}")
+    cfg = strategy.config
+    if cfg is not None and not (isinstance(cfg, type) and issubclass(cfg, SectionModel)):
+        raise ValueError(
+            f"strategy {strategy.name!r}: config must be a spacehil.schema.SectionModel "
+            f"subclass, got {cfg!r}"
+        )
     if strategy.name in STRATEGIES:
         raise ValueError(f"strategy {strategy.name!r} is registered already")
     if strategy.code < 100 or any(s.code == strategy.code for s in STRATEGIES.values()):

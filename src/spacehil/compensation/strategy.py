@@ -95,7 +95,7 @@ class Strategy:
     init: Callable | None = None
 
     def __post_init__(self):
-        if not self.name.isidentifier():
+        if not isinstance(self.name, str) or not self.name.isidentifier():
             raise ValueError(f"strategy name {self.name!r} must be an identifier")
         unknown = set(self.blocks) - {"lead", "identification", "passivity"}
         if unknown:

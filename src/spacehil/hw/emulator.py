@@ -302,6 +302,12 @@ class RigEmulator:
         scenario = as_scenario(scenario)
         self.scenario = scenario
         self.rsi = rsi or RsiConfig()
+        if (
+            isinstance(cycle_s, bool)
+            or not isinstance(cycle_s, int | float)
+            or not (math.isfinite(cycle_s) and cycle_s > 0)
+        ):
+            raise ConfigError(f"cycle_s: must be a finite number > 0, got {cycle_s!r}")
         self.cycle_s = float(cycle_s)
         dt = scenario.sample_time_s
         self.ticks_per_cycle = round(self.cycle_s / dt)

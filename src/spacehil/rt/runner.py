@@ -385,6 +385,25 @@ class _Interrupt:
             self._old = None
 
 
+def _check_run_arguments(duration_s, dt: float, **non_negative) -> None:
+    """Refuse a run length that is not a finite number of at least one tick (None: the
+    scenario's) and a margin, period or timeout that is not a finite number >= 0."""
+
+    def number(v) -> bool:
+        return not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(v)
+
+    if duration_s is not None and not (number(duration_s) and round(duration_s / dt) >= 1):
+        raise ConfigError(
+            f"duration_s: must be a finite number of at least one tick ({dt:g} s), "
+            f"got {duration_s!r}"
+        )
+    if duration_s is not None and duration_s / dt > 2**31:
+        raise ConfigError(f"duration_s: {duration_s:g} s is too many ticks of {dt:g} s")
+    for name, v in non_negative.items():
+        if not (number(v) and v >= 0):
+            raise ConfigError(f"{name}: must be a finite number >= 0, got {v!r}")
+
+
 def run_hil(
     scenario: Scenario | str | Path,
     driver=None,
@@ -471,6 +490,17 @@ def run_hil(
     if sc.sweep is not None:
         raise ConfigError(f"scenario {sc.name!r} defines a sweep; run one point in real time")
     dt = sc.sample_time_s
+    _check_run_arguments(
+        duration_s, dt, spin_margin_us=spin_margin_us, flush_s=flush_s, linger_s=linger_s,
+        first_packet_timeout_s=first_packet_timeout_s,
+    )  # fmt: skip
+    if limits is not None and not isinstance(limits, MonitorLimits | dict):
+        raise ConfigError(f"limits: expected a MonitorLimits or a dict, got {limits!r}")
+    if isinstance(limits, dict):
+        known = set(MonitorLimits.__dataclass_fields__)
+        unknown = sorted(set(limits) - known)
+        if unknown:
+            raise ConfigError(f"limits: unknown {unknown}; known: {', '.join(sorted(known))}")
     duration = float(sc.duration_s if duration_s is None else duration_s)
     n_ticks = int(round(duration / dt))
     if driver is None:

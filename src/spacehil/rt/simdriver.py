@@ -50,6 +50,7 @@ in place); building and opening are not real-time code.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -58,6 +59,7 @@ import numpy as np
 
 from ..boundary import Command, Measurement
 from ..config import Scenario, as_scenario
+from ..errors import ConfigError
 from ..facility.sensor import standard_normal_into
 from ..facility.sim import read as _facility_read
 from ..facility.sim import write as _facility_write
@@ -130,6 +132,12 @@ class SimDriver:
                 cycle_s = DEFAULT_ROBOT_CYCLE_S if cp is None else float(cp)
             else:
                 cycle_s = dt
+        if (
+            isinstance(cycle_s, bool)
+            or not isinstance(cycle_s, int | float)
+            or not (math.isfinite(cycle_s) and cycle_s > 0)
+        ):
+            raise ConfigError(f"cycle_s: must be a finite number > 0, got {cycle_s!r}")
         n = round(cycle_s / dt)
         if n < 1 or abs(cycle_s / dt - n) > 1e-6:
             raise ValueError(

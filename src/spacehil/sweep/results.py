@@ -258,7 +258,17 @@ def write_manifest(out_dir: str | Path, described: dict, fingerprint: str, n_poi
     out = Path(out_dir)
     path = out / MANIFEST
     if path.is_file():
-        old = json.loads(path.read_text())
+        try:
+            old = json.loads(path.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            if _parts(out):  # results of a sweep that cannot be told: not overwritten
+                raise ConfigError(
+                    f"{path}: not valid JSON ({exc}), beside results: which sweep they are "
+                    "cannot be told; use another --out, or mend or delete the folder"
+                ) from None
+            old = {}
+        if not isinstance(old, dict):
+            old = {}
         if old.get("fingerprint") != fingerprint and _parts(out):
             raise ConfigError(
                 f"{out}: holds the results of another sweep (its base scenario or [set] "
@@ -301,6 +311,9 @@ def read_manifest(out_dir: str | Path) -> dict:
     """
     from ..results import read_json_manifest
 
-    return read_json_manifest(
+    data = read_json_manifest(
         out_dir, MANIFEST, "spacehil.sweep", "a sweep folder", "spacehil sweep SWEEP.toml --out DIR"
     )
+    if not isinstance(data.get("sweep"), dict):
+        raise ConfigError(f"{Path(out_dir) / MANIFEST}: no 'sweep' entry (a damaged manifest)")
+    return data

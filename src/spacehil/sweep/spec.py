@@ -487,3 +487,8 @@ def _check_range(pre: str, name: str, ax: RangeAxis, method: str) -> None:
             raise ConfigError(f"{pre}axes.{name}: give exactly one of num and step for a grid")
         if ax.step is not None and ax.log:
             raise ConfigError(f"{pre}axes.{name}.step: not with log = true (use num)")
+        if ax.step is not None and (ax.to - ax.from_) / ax.step > 100_000:
+            raise ConfigError(
+                f"{pre}axes.{name}.step: {ax.step!r} gives more than 100000 values from "
+                f"{ax.from_!r} to {ax.to!r} (the most an axis may have, as with num)"
+            )
