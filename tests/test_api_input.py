@@ -213,3 +213,31 @@ def test_a_damaged_sweep_manifest_beside_results_is_not_overwritten(tmp_path):
     (out / "sweep.json").write_text('{"kind": "spacehil.sweep"}')
     with pytest.raises(ConfigError, match=r"no 'sweep' entry"):
         read_sweep(out)
+
+
+def test_compare_save_critical_delay_and_the_simdriver_seed_name_a_bad_argument(tmp_path):
+    from spacehil.rt.simdriver import SimDriver
+    from spacehil.stability import critical_delay
+
+    for bad in (5, [5], ["none", None]):
+        with pytest.raises(ConfigError, match=r"^strategies: expected names"):
+            spacehil.compare.compare(VW, tmp_path / "c", bad)
+    with pytest.raises(ConfigError, match=r"^progress: must be a callable or None"):
+        spacehil.compare.compare(VW, tmp_path / "c", "none", progress="x")
+    assert not (tmp_path / "c").exists()
+    res = spacehil.run(VW, duration_s=0.1, truth=False)
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    for out, msg in [(None, r"expected a folder's path"), (afile, r"is a file, not a folder"),
+                     (afile / "sub", r"lies inside .*afile, a file")]:  # fmt: skip
+        with pytest.raises(ConfigError, match=rf"^out_dir: .*{msg}"):
+            res.save(out)
+    assert res.save(tmp_path / "ok", plots=False).is_dir()  # the result was kept to save
+    for args, msg in [(("1", 1.0, 1.0), r"^m must be a real number"),
+                      ((1.0, None, 1.0), r"^k must be a real number"),
+                      ((1e200, 1e200, 1e200), r"the crossing frequency overflows")]:  # fmt: skip
+        with pytest.raises(ValueError, match=msg):
+            critical_delay(*args)
+    for seed in (-1, "x", 1.5):
+        with pytest.raises(ConfigError, match=r"^seed: must be a whole number >= 0"):
+            SimDriver(VW, seed=seed)

@@ -407,6 +407,8 @@ def parse_strategies(strategies: Sequence[str] | str | None) -> list[str]:
         return list(known)
     if isinstance(strategies, str):
         strategies = strategies.split(",")
+    if not isinstance(strategies, list | tuple) or not all(isinstance(s, str) for s in strategies):
+        raise ConfigError(f"strategies: expected names (a list or 'a,b'), got {strategies!r}")
     names = [s.strip() for s in strategies if s.strip()]
     if not names:
         raise ConfigError("strategies: at least one strategy is needed")
@@ -465,6 +467,8 @@ def compare(
         sc = as_scenario(scenario)
         sc = sc.with_updates(**updates) if updates else sc
     names = parse_strategies(strategies)
+    if progress is not None and not callable(progress):
+        raise ConfigError(f"progress: must be a callable or None, got {progress!r}")
     expanded = sc.expand()  # validates every point before anything is written
     say = progress or (lambda _msg: None)
 

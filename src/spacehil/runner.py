@@ -95,9 +95,24 @@ class RunResult:
     log: np.ndarray = field(default=None, repr=False)
 
     def save(self, out_dir: str | Path, plots: bool = True) -> Path:
-        """Write ``summary.json``, ``timeseries.parquet`` and (optionally) PNG plots."""
+        """Write ``summary.json``, ``timeseries.parquet`` and (optionally) PNG plots.
+
+        Raises
+        ------
+        spacehil.errors.ConfigError
+            When ``out_dir`` is not a path, or is or lies inside a file (the
+            result stays in memory, to be saved elsewhere).
+        """
         from .results import save_result
 
+        if not isinstance(out_dir, str | Path) or not str(out_dir).strip():
+            raise ConfigError(f"out_dir: expected a folder's path, got {out_dir!r}")
+        p = Path(out_dir)
+        while not p.exists() and p != p.parent:
+            p = p.parent
+        if not p.is_dir():
+            where = "is a file" if p == Path(out_dir) else f"lies inside {p}, a file"
+            raise ConfigError(f"out_dir: {out_dir} {where}, not a folder")
         return save_result(self, out_dir, plots=plots)
 
 

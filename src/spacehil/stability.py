@@ -71,8 +71,19 @@ def critical_delay(m: float, k: float, c: float) -> float:
     Returns
     -------
     float
+
+    Raises
+    ------
+    ValueError
+        For an argument that is not a real number in its range, or values so
+        extreme that the crossing frequency overflows a float.
     """
-    w = crossing_frequency(m, k, c)
+    try:
+        w = crossing_frequency(m, k, c)
+    except OverflowError:
+        raise ValueError(
+            f"m = {m!r}, k = {k!r}, c = {c!r}: the crossing frequency overflows a float"
+        ) from None
     return math.atan2(c * w, k) / w
 
 
@@ -95,6 +106,9 @@ def characteristic(s: complex, m: float, k: float, c: float, tau: float) -> comp
 
 
 def _check(m: float, k: float, c: float) -> None:
+    for name, v in (("m", m), ("k", k), ("c", c)):
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise ValueError(f"{name} must be a real number, got {v!r}")
     if not (m > 0.0 and math.isfinite(m)):
         raise ValueError(f"m must be > 0 and finite, got {m!r}")
     if not (k > 0.0 and math.isfinite(k)):

@@ -156,6 +156,8 @@ class SimDriver:
         self._sample = getattr(tamper, "sample", None)  # per-tick sensor hook (SimFaults)
         self._dt_ns = int(round(dt * 1e9))
         self._cycle_ns = int(round(self.cycle_s * 1e9))
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+            raise ConfigError(f"seed: must be a whole number >= 0 (or None), got {seed!r}")
         self._seed = sc.seed if seed is None else int(seed)
         self._noise = np.empty((_NOISE_BLOCK, 6))
         self._noise_i = _NOISE_BLOCK
