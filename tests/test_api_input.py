@@ -241,3 +241,38 @@ def test_compare_save_critical_delay_and_the_simdriver_seed_name_a_bad_argument(
     for seed in (-1, "x", 1.5):
         with pytest.raises(ConfigError, match=r"^seed: must be a whole number >= 0"):
             SimDriver(VW, seed=seed)
+
+
+def test_a_nan_in_any_numeric_field_of_a_scenario_is_refused():
+    """Every number of the scenario (scalars, vectors, tables), one NaN at a time."""
+    sc = spacehil.load_scenario(VW)
+
+    def leaves(model, prefix=""):
+        for name in type(model).model_fields:
+            v = getattr(model, name)
+            if isinstance(v, spacehil.schema.SectionModel):
+                yield from leaves(v, f"{prefix}{name}.")
+            else:
+                yield f"{prefix}{name}", v
+
+    def number(x):
+        return isinstance(x, int | float) and not isinstance(x, bool)
+
+    tried, accepted = 0, []
+    for path, v in leaves(sc):
+        if number(v):
+            bad = math.nan
+        elif isinstance(v, tuple) and v and all(number(x) for x in v):
+            bad = [math.nan, *v[1:]]
+        elif isinstance(v, tuple) and v and all(isinstance(r, tuple) for r in v):
+            bad = [[math.nan, *v[0][1:]], *map(list, v[1:])]
+        else:
+            continue
+        tried += 1
+        try:
+            sc.with_updates(**{path: bad})
+        except ConfigError as exc:
+            assert str(exc).startswith(path), str(exc)
+        else:
+            accepted.append(path)
+    assert tried >= 100 and accepted == []
