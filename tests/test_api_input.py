@@ -276,3 +276,20 @@ def test_a_nan_in_any_numeric_field_of_a_scenario_is_refused():
         else:
             accepted.append(path)
     assert tried >= 100 and accepted == []
+
+
+def test_the_rig_emulator_names_a_bad_argument():
+    from spacehil.hw.emulator import RigEmulator
+
+    for kw, msg in [
+        ({"netft_rate_hz": "1000"}, r"^netft_rate_hz: must be a number"),
+        ({"timeout_cycles": 0}, r"^timeout_cycles: must be a whole number >= 1, got 0"),
+        ({"timeout_cycles": "x"}, r"^timeout_cycles: must be a whole number >= 1"),
+        ({"ipoc0": -5}, r"^ipoc0: must be a whole number >= 0"),
+        ({"seed": "x"}, r"^seed: must be a whole number >= 0"),
+        ({"faults": 5}, r"^faults: expected a FaultsConfig or a list of Fault"),
+        ({"rsi": 5}, r"^rsi: expected an RsiConfig"),
+        ({"calibration": 5}, r"^calibration: expected a NetFtCalibration"),
+    ]:
+        with pytest.raises(ConfigError, match=msg):
+            RigEmulator(VW, **kw)

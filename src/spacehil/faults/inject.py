@@ -30,6 +30,7 @@ import time
 import numpy as np
 
 from ..boundary import SENSOR_VALID
+from ..errors import ConfigError
 from .schedule import EMULATOR_KINDS, SIM_KINDS, Fault, FaultsConfig, listed_events, random_draws
 
 __all__ = ["FaultInjector", "SimFaults", "EmulatorFaults", "NAN_STATUS"]
@@ -82,6 +83,12 @@ class FaultInjector:
                 self._draws = random_draws(cfg, dt, applicable)
                 self._draw = next(self._draws)  # raises here for kinds none of which apply
         else:
+            if not isinstance(faults, list | tuple) or not all(
+                isinstance(f, Fault) for f in faults
+            ):
+                raise ConfigError(
+                    f"faults: expected a FaultsConfig or a list of Fault, got {faults!r}"
+                )
             faults = sorted(faults, key=lambda f: f.tick)
             for f in faults:
                 if f.kind not in applicable:

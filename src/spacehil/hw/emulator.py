@@ -316,6 +316,16 @@ class RigEmulator:
                 f"cycle_s = {self.cycle_s:g} s is not a whole number of the scenario's "
                 f"samples ({dt:g} s)"
             )
+        if not isinstance(self.rsi, RsiConfig):
+            raise ConfigError(f"rsi: expected an RsiConfig, got {rsi!r}")
+        if calibration is not None and not isinstance(calibration, NetFtCalibration):
+            raise ConfigError(f"calibration: expected a NetFtCalibration, got {calibration!r}")
+        for name, v, least in (("timeout_cycles", timeout_cycles, 1), ("ipoc0", ipoc0, 0),
+                               ("seed", seed, 0)):  # fmt: skip
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < least):
+                raise ConfigError(f"{name}: must be a whole number >= {least}, got {v!r}")
+        if isinstance(netft_rate_hz, bool) or not isinstance(netft_rate_hz, int | float):
+            raise ConfigError(f"netft_rate_hz: must be a number, got {netft_rate_hz!r}")
         if not 1.0 <= netft_rate_hz <= 7000.0:
             raise ValueError(f"netft_rate_hz = {netft_rate_hz:g}: must be within 1..7000")
         self.netft_rate_hz = float(netft_rate_hz)
@@ -324,7 +334,9 @@ class RigEmulator:
         # (each sample's records go out as it is computed, before that tick's RSI packet)
         self._rdt_per_tick = round(per_tick) if abs(per_tick - round(per_tick)) < 1e-9 else 0
         self.calibration = calibration or NetFtCalibration()
-        self.timeout_cycles = int(timeout_cycles or self.rsi.timeout_cycles)
+        self.timeout_cycles = int(
+            self.rsi.timeout_cycles if timeout_cycles is None else timeout_cycles
+        )
         self.ipoc0 = int(ipoc0)
         self.ipoc_step = max(1, round(self.cycle_s * 1000.0))
         self.timeout_before_first_answer = bool(timeout_before_first_answer)
