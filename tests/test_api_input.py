@@ -114,11 +114,21 @@ except ValueError as exc:
     assert "expected a Strategy, got str" in str(exc), str(exc)
 res = spacehil.run({str(VW)!r}, "none", duration_s=0.2, truth=False)
 print("none ran", res.summary["ticks"])
+
+def broken(sc, section):
+    raise KeyError("gain")
+
+register_strategy(dataclasses.replace(TOY, name="toy6", code=124, build=broken))
+try:
+    spacehil.run({str(VW)!r}, "none", duration_s=0.2, truth=False)
+except spacehil.errors.ConfigError as exc:
+    assert "strategy 'toy6': its build/init raised KeyError" in str(exc), str(exc)
+    print("named the plug-in")
 """)
     proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
                           timeout=300)  # fmt: skip
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "none ran 200" in proc.stdout
+    assert "none ran 200" in proc.stdout and "named the plug-in" in proc.stdout
 
 
 def test_run_hil_and_the_drivers_name_a_bad_argument(tmp_path):

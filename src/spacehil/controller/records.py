@@ -21,6 +21,7 @@ import numpy as np
 
 from .. import compensation
 from ..boundary import N_AXES
+from ..errors import ConfigError
 from ..fields import compose, f8, i8, record_class
 from ..math3d import rpy_to_mat
 from ..robot.kinematics import (
@@ -245,10 +246,18 @@ def build_controller(sc):
     for s in compensation.STRATEGIES.values():
         section = getattr(cc, s.name) if s.config is not None else None
         if s.build is not None:
-            p = s.build(sc, section)
-            params.update(p)
-            if s.init is not None:
-                state.update(s.init(sc, section, p))
+            try:
+                p = s.build(sc, section)
+                params.update(p)
+                if s.init is not None:
+                    state.update(s.init(sc, section, p))
+            except ConfigError:
+                raise
+            except Exception as exc:  # a plug-in's code: named, whichever strategy runs
+                raise ConfigError(
+                    f"strategy {s.name!r}: its build/init raised {type(exc).__name__}: {exc} "
+                    f"(every registered strategy's parameters are built for every run)"
+                ) from exc
     m = ModelCls(**params)
     home = _rad(sc.robot.home_deg) if sc.robot.home_deg is not None else KR_QUANTEC_R2700_HOME_RAD
     q_cmd = np.zeros(N_AXES)
