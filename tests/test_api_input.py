@@ -143,9 +143,12 @@ def test_run_hil_and_the_drivers_name_a_bad_argument(tmp_path):
         ({"spin_margin_us": math.nan}, r"^spin_margin_us: must be a finite number >= 0"),
         ({"limits": 5}, r"^limits: expected a MonitorLimits or a dict"),
         ({"limits": {"bogus": 1}}, r"^limits: unknown \['bogus'\]"),
+        ({"fifo_priority": 500}, r"^fifo_priority: must be a whole number in 1..99"),
+        ({"cpu": "x"}, r"^cpu: must be a whole number in 0..4096"),
+        ({"driver": object()}, r"^driver: object is not a driver \(it lacks pacing"),
     ]:
         with pytest.raises(ConfigError, match=msg):
-            run_hil(VW, None, out_dir=tmp_path / "hil", **kw)
+            run_hil(VW, **{"driver": None, "out_dir": tmp_path / "hil", **kw})
     assert not (tmp_path / "hil").exists()
     with pytest.raises(ConfigError, match=r"^cycle_s: must be a finite number > 0, got nan"):
         SimDriver(VW, cycle_s=math.nan)

@@ -494,6 +494,17 @@ def run_hil(
         duration_s, dt, spin_margin_us=spin_margin_us, flush_s=flush_s, linger_s=linger_s,
         first_packet_timeout_s=first_packet_timeout_s,
     )  # fmt: skip
+    for name, v, lo, hi in (("fifo_priority", fifo_priority, 1, 99), ("cpu", cpu, 0, 4096)):
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi):
+            raise ConfigError(f"{name}: must be a whole number in {lo}..{hi} or None, got {v!r}")
+    if driver is not None:
+        lacks = [a for a in ("pacing", "cycle_s", "open", "read", "write", "close")
+                 if not hasattr(driver, a)]  # fmt: skip
+        if lacks:
+            raise ConfigError(
+                f"driver: {type(driver).__name__} is not a driver (it lacks {', '.join(lacks)}; "
+                "see spacehil.hw.base)"
+            )
     if limits is not None and not isinstance(limits, MonitorLimits | dict):
         raise ConfigError(f"limits: expected a MonitorLimits or a dict, got {limits!r}")
     if isinstance(limits, dict):
