@@ -144,7 +144,8 @@ def test_run_hil_and_the_drivers_name_a_bad_argument(tmp_path):
         ({"limits": 5}, r"^limits: expected a MonitorLimits or a dict"),
         ({"limits": {"bogus": 1}}, r"^limits: unknown \['bogus'\]"),
         ({"fifo_priority": 500}, r"^fifo_priority: must be a whole number in 1..99"),
-        ({"cpu": "x"}, r"^cpu: must be a whole number in 0..4096"),
+        ({"cpu": "x"}, r"^cpu: must be a whole number in -1..4096 \(-1: no pinning\)"),
+        ({"cpu": -2}, r"^cpu: must be a whole number in -1..4096"),
         ({"driver": object()}, r"^driver: object is not a driver \(it lacks pacing"),
     ]:
         with pytest.raises(ConfigError, match=msg):

@@ -494,9 +494,12 @@ def run_hil(
         duration_s, dt, spin_margin_us=spin_margin_us, flush_s=flush_s, linger_s=linger_s,
         first_packet_timeout_s=first_packet_timeout_s,
     )  # fmt: skip
-    for name, v, lo, hi in (("fifo_priority", fifo_priority, 1, 99), ("cpu", cpu, 0, 4096)):
+    for name, v, lo, hi, note in (("fifo_priority", fifo_priority, 1, 99, ""),
+                                  ("cpu", cpu, -1, 4096, " (-1: no pinning)")):  # fmt: skip
         if v is not None and (isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi):
-            raise ConfigError(f"{name}: must be a whole number in {lo}..{hi} or None, got {v!r}")
+            raise ConfigError(
+                f"{name}: must be a whole number in {lo}..{hi}{note} or None, got {v!r}"
+            )
     if driver is not None:
         lacks = [a for a in ("pacing", "cycle_s", "open", "read", "write", "close")
                  if not hasattr(driver, a)]  # fmt: skip
