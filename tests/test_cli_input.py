@@ -132,15 +132,17 @@ def test_a_damaged_results_file_is_named_and_nothing_is_lost(tmp_path):
     parts = sorted((out / "results").glob("part-*.parquet"))
     assert parts
     parts[0].write_bytes(b"junk\n")
-    before = {p.name: hashlib.sha1(p.read_bytes()).hexdigest() for p in out.rglob("*.parquet")}
+    before = {p.name: hashlib.sha1(p.read_bytes()).hexdigest() for p in out.rglob("*")
+              if p.is_file()}  # fmt: skip
     for argv in (["sweep-report", str(out)], ["sweep", str(spec), "--out", str(out)]):
         res = _invoke(argv)
         assert res.exit_code == 2, f"{argv[0]}: {res.output}"
         text = _flat(res.output)
         assert f"{parts[0]}:" in "".join(res.output.split()), res.output  # a wrapped path
         assert "not a readable results file" in text and "run the sweep again" in text
-    after = {p.name: hashlib.sha1(p.read_bytes()).hexdigest() for p in out.rglob("*.parquet")}
-    assert after == before  # every result kept (sweep.json is the same sweep's, rewritten)
+    after = {p.name: hashlib.sha1(p.read_bytes()).hexdigest() for p in out.rglob("*")
+             if p.is_file()}  # fmt: skip
+    assert after == before  # every file as it was, sweep.json too
     # the maps' axes: named, and the same axis twice refused
     parts[0].unlink()
     res = _invoke(["sweep-report", str(out), "--x", "nosuch"])

@@ -161,8 +161,8 @@ def sweep(
     pts = points(spec)
     ids = [task_id(v) for v in pts]
     schema = _schema(spec, pts)
+    finished = finished_ids(out)  # first: a damaged results file is refused before any write
     write_manifest(out, spec.describe(), spec.fingerprint(), len(pts))
-    finished = finished_ids(out)
     todo = [(tid, v) for tid, v in zip(ids, pts, strict=True) if tid not in finished]
     n_failed = 0
     if todo:
