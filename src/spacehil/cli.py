@@ -47,30 +47,30 @@ def _non_negative(value: float) -> float:
     return value
 
 
-def _address(value: str | None) -> str | None:
-    """The emulator's ``HOST:PORT`` options, checked here so that a bad one is named."""
+def _checked_address(value: str | None, rig: bool) -> str | None:
+    """A ``HOST:PORT`` option parsed as its command will parse it, so that a bad one is named:
+    ``hil``'s rig addresses by the runner (``PORT`` alone too), the emulator's by the drivers'."""
     if value is None:
         return None
-    from .hw.net import parse_address
-
+    if rig:
+        from .rt.runner import parse_address
+    else:
+        from .hw.net import parse_address
     try:
         parse_address(value)
-    except ValueError as exc:
+    except ValueError as exc:  # ConfigError is one
         raise typer.BadParameter(str(exc)) from None
     return value
+
+
+def _address(value: str | None) -> str | None:
+    """The emulator's ``HOST:PORT`` options."""
+    return _checked_address(value, rig=False)
 
 
 def _rig_address(value: str | None) -> str | None:
-    """``hil``'s rig addresses (``HOST:PORT``, ``:PORT`` or ``PORT``), as the runner parses them."""
-    if value is None:
-        return None
-    from .rt.runner import parse_address
-
-    try:
-        parse_address(value)
-    except ConfigError as exc:
-        raise typer.BadParameter(str(exc)) from None
-    return value
+    """``hil``'s rig addresses (``HOST:PORT``, ``:PORT`` or ``PORT``)."""
+    return _checked_address(value, rig=True)
 
 
 def _host(value: str) -> str:
@@ -84,12 +84,10 @@ def _host(value: str) -> str:
 
 def _out_dir(value: Path | None) -> Path | None:
     """An output folder: it, or the nearest of its parents that exists, is a folder."""
-    if value is None:
-        return None
-    p = value
-    while not p.exists() and p != p.parent:
-        p = p.parent
-    if p.exists() and not p.is_dir():
+    from .checks import file_in_the_way
+
+    p = None if value is None else file_in_the_way(value)
+    if p is not None:
         where = "is a file" if p == value else f"is inside {p}, a file"
         raise typer.BadParameter(f"{value} {where}, not a folder")
     return value

@@ -23,6 +23,7 @@ import numpy as np
 
 from . import __version__
 from ._buffers import take_buffer
+from .checks import file_in_the_way
 from .config import Scenario
 from .errors import ConfigError
 from .logcols import column_names, n_columns
@@ -310,10 +311,8 @@ def make_sink(
             )
         if p.is_dir():
             raise ConfigError(f"log: {p} is a folder; a Parquet file's path is needed")
-        parent = p.parent
-        while not parent.exists() and parent != parent.parent:
-            parent = parent.parent
-        if not parent.is_dir():
-            raise ConfigError(f"log: {p} lies inside {parent}, a file")
+        blocker = file_in_the_way(p.parent)
+        if blocker is not None:
+            raise ConfigError(f"log: {p} lies inside {blocker}, a file")
         return ParquetSink(p, scenario, n_ticks, chunk_ticks)
     raise ConfigError(f"log must be 'memory', 'none' or a Parquet path, got {log!r}")

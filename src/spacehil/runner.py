@@ -37,6 +37,7 @@ import numpy as np
 
 from . import __version__
 from ._compile import start_side_compile
+from .checks import file_in_the_way
 from .compensation import get_strategy
 from .config import Scenario, as_scenario
 from .errors import ConfigError, RunFault
@@ -107,10 +108,8 @@ class RunResult:
 
         if not isinstance(out_dir, str | Path) or not str(out_dir).strip():
             raise ConfigError(f"out_dir: expected a folder's path, got {out_dir!r}")
-        p = Path(out_dir)
-        while not p.exists() and p != p.parent:
-            p = p.parent
-        if not p.is_dir():
+        p = file_in_the_way(out_dir)
+        if p is not None:
             where = "is a file" if p == Path(out_dir) else f"lies inside {p}, a file"
             raise ConfigError(f"out_dir: {out_dir} {where}, not a folder")
         return save_result(self, out_dir, plots=plots)

@@ -90,6 +90,7 @@ import time
 import numpy as np
 
 from ..boundary import Command
+from ..checks import require_positive, require_whole
 from ..errors import ConfigError
 from ..rt.timing import latency_stats
 from .ati_netft import (
@@ -302,12 +303,7 @@ class RigEmulator:
         scenario = as_scenario(scenario)
         self.scenario = scenario
         self.rsi = rsi or RsiConfig()
-        if (
-            isinstance(cycle_s, bool)
-            or not isinstance(cycle_s, int | float)
-            or not (math.isfinite(cycle_s) and cycle_s > 0)
-        ):
-            raise ConfigError(f"cycle_s: must be a finite number > 0, got {cycle_s!r}")
+        require_positive("cycle_s", cycle_s)
         self.cycle_s = float(cycle_s)
         dt = scenario.sample_time_s
         self.ticks_per_cycle = round(self.cycle_s / dt)
@@ -322,8 +318,7 @@ class RigEmulator:
             raise ConfigError(f"calibration: expected a NetFtCalibration, got {calibration!r}")
         for name, v, least in (("timeout_cycles", timeout_cycles, 1), ("ipoc0", ipoc0, 0),
                                ("seed", seed, 0)):  # fmt: skip
-            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < least):
-                raise ConfigError(f"{name}: must be a whole number >= {least}, got {v!r}")
+            require_whole(name, v, least)
         if isinstance(netft_rate_hz, bool) or not isinstance(netft_rate_hz, int | float):
             raise ConfigError(f"netft_rate_hz: must be a number, got {netft_rate_hz!r}")
         if not 1.0 <= netft_rate_hz <= 7000.0:

@@ -50,7 +50,6 @@ in place); building and opening are not real-time code.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -58,8 +57,8 @@ from pathlib import Path
 import numpy as np
 
 from ..boundary import Command, Measurement
+from ..checks import require_positive, require_whole
 from ..config import Scenario, as_scenario
-from ..errors import ConfigError
 from ..facility.sensor import standard_normal_into
 from ..facility.sim import read as _facility_read
 from ..facility.sim import write as _facility_write
@@ -132,12 +131,7 @@ class SimDriver:
                 cycle_s = DEFAULT_ROBOT_CYCLE_S if cp is None else float(cp)
             else:
                 cycle_s = dt
-        if (
-            isinstance(cycle_s, bool)
-            or not isinstance(cycle_s, int | float)
-            or not (math.isfinite(cycle_s) and cycle_s > 0)
-        ):
-            raise ConfigError(f"cycle_s: must be a finite number > 0, got {cycle_s!r}")
+        require_positive("cycle_s", cycle_s)
         n = round(cycle_s / dt)
         if n < 1 or abs(cycle_s / dt - n) > 1e-6:
             raise ValueError(
@@ -156,8 +150,7 @@ class SimDriver:
         self._sample = getattr(tamper, "sample", None)  # per-tick sensor hook (SimFaults)
         self._dt_ns = int(round(dt * 1e9))
         self._cycle_ns = int(round(self.cycle_s * 1e9))
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
-            raise ConfigError(f"seed: must be a whole number >= 0 (or None), got {seed!r}")
+        require_whole("seed", seed, 0)
         self._seed = sc.seed if seed is None else int(seed)
         self._noise = np.empty((_NOISE_BLOCK, 6))
         self._noise_i = _NOISE_BLOCK

@@ -33,6 +33,7 @@ from typing import Any
 
 import pyarrow as pa
 
+from ..checks import require_whole
 from ..errors import ConfigError
 from .points import physics_key, points, task_id
 from .results import final_table, finished_ids, read_manifest, row_schema, write_manifest
@@ -151,9 +152,8 @@ def sweep(
     from .results import write_batch
 
     t0 = time.perf_counter()
-    for name, v in (("workers", workers), ("batch_size", batch_size)):
-        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
-            raise ConfigError(f"{name}: must be a whole number >= 1 (or None), got {v!r}")
+    require_whole("workers", workers, 1)
+    require_whole("batch_size", batch_size, 1)
     if not (isinstance(progress, bool) or callable(progress)):
         raise ConfigError(f"progress: must be True, False or a callable, got {progress!r}")
     spec = load_sweep(spec)

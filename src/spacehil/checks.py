@@ -1,0 +1,46 @@
+"""Argument checks shared by the command line and the Python functions (no heavy imports).
+
+Each returns the reason a value is refused, or raises
+:class:`~spacehil.errors.ConfigError` naming the argument, so that a bad
+value is refused the same way wherever it enters.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from .errors import ConfigError
+
+__all__ = ["file_in_the_way", "require_positive", "require_whole"]
+
+
+def file_in_the_way(path: str | Path) -> Path | None:
+    """The file that stops ``path`` from being (or lying in) a folder, or None.
+
+    ``path`` itself when it is a file, else the nearest of its parents that
+    exists when that one is a file; None when the folder can be there.
+    """
+    p = Path(path)
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p if p.exists() and not p.is_dir() else None
+
+
+def require_positive(name: str, value) -> float:
+    """``value`` as a float if it is a finite number > 0, else a ConfigError naming ``name``."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not (math.isfinite(value) and value > 0)
+    ):
+        raise ConfigError(f"{name}: must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def require_whole(name: str, value, least: int) -> None:
+    """Refuse a ``value`` that is not None and not a whole number >= ``least``."""
+    if value is not None and (
+        isinstance(value, bool) or not isinstance(value, int) or value < least
+    ):
+        raise ConfigError(f"{name}: must be a whole number >= {least}, got {value!r}")
