@@ -3,16 +3,20 @@
 Run from the repository root, e.g. ``python docs/noise_floor.py`` (the
 README's soft_wall cell at 22 ms: ``hifi`` against ``tdpn2port``, seeds
 1-24). Each seed is ``spacehil.run(scenario, strategy, seed=N,
-robot.transport_delay_s=X)`` against its ground truth; printed: per seed the
-largest |CoV_n - CoV_n(truth)| over all the collisions each strategy reached
-(and how many), and over the first K collisions that both reached, then the
-medians and how often the first strategy is lower (over all each reached,
-as the fidelity issue scores a cell, and over the first K).
+robot.transport_delay_s=X)`` against its ground truth, scored as the fidelity
+figures are: over the truth's collisions, a run that has fewer by the
+scenario's end carried on until it has them (``spacehil.runner.run_on``).
+Printed: per seed the largest |CoV_n - CoV_n(truth)| over the truth's
+collisions (and how many each strategy reached), and over the first K
+collisions, then the medians and how often the first strategy is lower (over
+the truth's collisions, as the fidelity issue scores a cell, and over the
+first K).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
 from pathlib import Path
 
@@ -20,7 +24,7 @@ import spacehil
 
 
 def errors(scenario: str, strategy: str, seed: int, delay: float) -> list[float]:
-    """Signed CoV_n - CoV_n(truth) of one run, over the collisions both have."""
+    """Signed CoV_n - CoV_n(truth) of one run, over the truth's collisions that it has."""
     res = spacehil.run(
         Path("scenarios") / f"{scenario}.toml",
         strategy,
@@ -28,8 +32,9 @@ def errors(scenario: str, strategy: str, seed: int, delay: float) -> list[float]
         seed=seed,
         **{"robot.transport_delay_s": delay},
     )
-    truth = res.summary["truth"]["collisions"]
-    return [c["cov"] - t["cov"] for c, t in zip(res.summary["collisions"], truth, strict=False)]
+    n = res.summary["fidelity"]["n_expected"]
+    rows = res.summary["comparison"][:n]  # the scored collisions, paired with the truth's
+    return [r["cov"] - r["truth_cov"] for r in rows if math.isfinite(r["cov"])]
 
 
 def main() -> None:
@@ -59,9 +64,9 @@ def main() -> None:
             f"{row[2]:.4f}  {row[3]:.4f}"
         )
     med = [statistics.median(r[j] for r in rows) for j in range(4)]
-    print(f"median: {a} {med[0]:.4f}, {b} {med[1]:.4f} (all each reached); first {args.first}: "
+    print(f"median: {a} {med[0]:.4f}, {b} {med[1]:.4f} (the truth's); first {args.first}: "
           f"{a} {med[2]:.4f}, {b} {med[3]:.4f}; {a} lower in "
-          f"{sum(r[0] < r[1] for r in rows)} of {len(rows)} (all each reached), "
+          f"{sum(r[0] < r[1] for r in rows)} of {len(rows)} (the truth's), "
           f"{sum(r[2] < r[3] for r in rows)} (first {args.first})")  # fmt: skip
 
 

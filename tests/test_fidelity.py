@@ -296,6 +296,49 @@ def test_fidelity_is_the_same_without_a_time_series():
     assert none == mem
 
 
+# -- the truth sets how many collisions are scored -------------------------------------
+
+
+@pytest.fixture(scope="module")
+def slow_contacts():
+    """``tdpn2port`` on the soft wall at 22 ms: its contacts stick for 2.4 s (space's
+    last 0.37 s), so it has 4 of the truth's 6 collisions by the scenario's end."""
+    return spacehil.run(SCENARIOS / "soft_wall.toml", "tdpn2port",
+                        **{"robot.transport_delay_s": 0.022})  # fmt: skip
+
+
+def test_a_slow_run_is_scored_over_the_truths_collisions(slow_contacts):
+    s = slow_contacts.summary
+    fid, own, comp = s["fidelity"], s["collisions"], s["comparison"]
+    n = fid["n_expected"]
+    assert not s["stopped_early"] and len(own) < n  # what the run carried on is for
+    assert fid["n_compared"] == n
+    assert fid["run_on_collisions"] == n - len(own)
+    assert fid["scored_until_s"] == pytest.approx(runner.RUN_ON_FACTOR * s["duration_s"])
+    # up to the scenario's end the run carried on is the run itself (the same noise draws)
+    for mine, scored in zip(own, comp, strict=False):
+        assert (scored["t_start_s"], scored["cov"]) == (mine["t_start_s"], mine["cov"])
+    later = comp[len(own) : n]
+    assert later and all(r["t_start_s"] > s["duration_s"] for r in later)
+    errors = [r["cov_error"] for r in comp[:n]]
+    assert fid["max_abs_cov_error"] == max(errors)
+    # here the collisions the scenario's end cut off are the run's worst (its bias grows)
+    assert max(errors[len(own) :]) > max(errors[: len(own)])
+    # the energy over the run stays the run's own
+    assert fid["t_final_s"] <= s["duration_s"]
+    assert len(fid["collisions"]) == len(comp)
+
+
+def test_a_run_with_the_truths_collisions_or_stopped_is_not_carried_on():
+    _, enough = _fid(VW, "tdpa", duration_s=8.0)
+    stopped, short = _fid(VW, "none", **{"robot.transport_delay_s": 0.042})
+    assert enough["n_compared"] == enough["n_expected"]
+    assert stopped.summary["stopped_early"] and short["n_compared"] < short["n_expected"]
+    for res_fid, end in ((enough, 8.0), (short, stopped.summary["duration_s"])):
+        assert res_fid["run_on_collisions"] == 0
+        assert res_fid["scored_until_s"] == pytest.approx(end)
+
+
 # -- the scenarios --------------------------------------------------------------------
 
 
@@ -339,7 +382,7 @@ def test_readme_fidelity_tables_are_the_measured_file():
     for sc in ft.SCENARIOS:
         block = ft.markdown(table, sc)
         assert block in readme, f"README's {sc} table differs from docs/fidelity.json:\n{block}"
-    # "lowest of all strategies in 23 of the 24 cells", the exception soft_wall at 22 ms
+    # "lowest of all strategies in all 24 cells"
     misses = []
     for sc in ft.SCENARIOS:
         for delay in (f"{d:g}" for d in ft.DELAYS):
@@ -347,9 +390,21 @@ def test_readme_fidelity_tables_are_the_measured_file():
             others = [r[delay]["max_abs_cov_error"] for st, r in table[sc].items() if st != "hifi"]
             if any(v is not None and v <= ours for v in others):
                 misses.append((sc, delay))
-    assert misses == [("soft_wall", "0.022")]
+    assert misses == []
+    ratios = []
+    for sc in ft.SCENARIOS:
+        for delay in (f"{d:g}" for d in ft.DELAYS):
+            ours = table[sc]["hifi"][delay]["max_abs_cov_error"]
+            v, st = min((r[delay]["max_abs_cov_error"], st) for st, r in table[sc].items()
+                        if st != "hifi")  # fmt: skip
+            ratios.append((v / ours, sc, delay, ours, v, st))
+    low, sc, delay, ours, v, st = min(ratios)
+    closest = (f"by a factor of {math.floor(100 * low) / 100:.2f} or more (the closest: `{sc}` at "
+               f"{1000 * float(delay):g} ms, {ours:.4f} against `{st}`'s {v:.4f})")  # fmt: skip
     flat = " ".join(readme.split())
-    assert "lowest of all strategies in 23 of the 24 (scenario, delay) cells" in flat
+    assert "lowest of all strategies in all 24 (scenario, delay) cells" in flat
+    assert closest in flat, closest
+    assert "`hifi` for fidelity. It is the lowest in all 24 cells." in flat
     # the "Which to pick" paragraph's ranges
     central = ("virtual_wall", "docking_2p2hz", "soft_wall", "stiff_wall")
     six_dof = ("offcentre_impact", "oblique_docking")
@@ -361,10 +416,8 @@ def test_readme_fidelity_tables_are_the_measured_file():
     assert max(c["max_abs_cov_error"] for c in figures(six_dof, "hifi")) < 0.012
     late = ("0.022", "0.042")
     tdpn = figures(central + six_dof, "tdpn2port", late)
-    assert {c["n_compared"] for c in tdpn} <= set(range(3, 7))
-    assert all(c["n_compared"] < c["n_expected"] for c in tdpn)
-    not_soft = tuple(sc for sc in central + six_dof if sc != "soft_wall")
-    off = [c["max_abs_cov_error"] for c in figures(not_soft, "tdpn2port", late)]
+    assert all(c["n_compared"] == c["n_expected"] and not c["status"] for c in tdpn)
+    off = [c["max_abs_cov_error"] for c in tdpn]
     assert f"{100 * min(off):.1f}-{100 * max(off):.0f} % off" in flat
     paper = [c["max_abs_cov_error"] for c in figures(central, "paper")]
     assert f"({100 * min(paper):.0f}-{100 * max(paper):.0f} % off)" in flat
@@ -400,30 +453,40 @@ def test_fidelity_file_is_what_the_code_measures(monkeypatch):
         ), name
 
 
-def test_contested_cell_with_the_noise_off_is_each_strategys_bias(monkeypatch):
-    """soft_wall at 22 ms with the sensor's noise off: what is left is each strategy's bias.
+def test_contested_cell_with_the_noise_off_is_each_strategys_bias(monkeypatch, slow_contacts):
+    """soft_wall at 22 ms, the closest cell: the README's figures.
 
-    ``hifi``'s is under a tenth of ``tdpn2port``'s, whose filed 0.0019 (with the
-    noise) is therefore its bias offset by the draw; the README's figures.
+    With the noise, ``tdpn2port``'s collisions after the scenario's end (the run
+    carried on) and the cell against ``hifi``'s; with the sensor's noise off, what
+    is left is each strategy's bias, and ``hifi``'s is under a tenth of
+    ``tdpn2port``'s.
     """
     monkeypatch.chdir(DOCS.parent)
     ft = load_script("docs/fidelity_table.py")
+    flat = " ".join((DOCS.parent / "README.md").read_text().split())
+    filed = json.loads((DOCS / "fidelity.json").read_text())["soft_wall"]
+    ours_filed = filed["hifi"]["0.022"]["max_abs_cov_error"]
+    theirs_filed = filed["tdpn2port"]["0.022"]["max_abs_cov_error"]
+    assert ours_filed < theirs_filed
+    assert f"`hifi` {ours_filed:.4f}, `tdpn2port` {theirs_filed:.4f}" in flat
+    s = slow_contacts.summary  # the same cell's tdpn2port run
+    own = len(s["collisions"])
+    late = [r["cov_error"] for r in s["comparison"][own : s["fidelity"]["n_expected"]]]
+    assert len(late) == 2 and s["fidelity"]["max_abs_cov_error"] == theirs_filed
+    assert f"`tdpn2port`'s fifth and sixth are {late[0]:.4f} and {late[1]:.4f} off" in flat
     quiet = {"sensor.noise_force_N": 0.0, "sensor.noise_moment_Nm": 0.0}
     ours, truth = ft.cell("soft_wall", "hifi", 0.022, True, **quiet)
     rival, _ = ft.cell("soft_wall", "tdpn2port", 0.022, truth, **quiet)
-    filed = json.loads((DOCS / "fidelity.json").read_text())["soft_wall"]["tdpn2port"]["0.022"]
     a, b = ours["max_abs_cov_error"], rival["max_abs_cov_error"]
-    assert ours["n_compared"] == ours["n_expected"] == 6 and rival["n_compared"] == 4
+    assert ours["n_compared"] == ours["n_expected"] == rival["n_compared"] == 6
     off = json.loads((DOCS / "fidelity_noise_off.json").read_text())["soft_wall"]
     for fresh, name in ((ours, "hifi"), (rival, "tdpn2port")):  # the file: what the code measures
         kept = off[name]["0.022"]
         assert fresh["n_compared"] == kept["n_compared"] and not fresh["status"], name
         want = pytest.approx(kept["max_abs_cov_error"], rel=1e-6, abs=1e-9)
         assert fresh["max_abs_cov_error"] == want, name
-    assert a < 0.1 * b and b > 2 * filed["max_abs_cov_error"], (a, b)
-    flat = " ".join((DOCS.parent / "README.md").read_text().split())
+    assert a < 0.1 * b and b > theirs_filed, (a, b)
     assert f"`hifi` is {a:.4f} and `tdpn2port` {b:.4f}" in flat
-    assert f"a bias of {b:.4f} that this seed's noise happened to offset" in flat
 
 
 def test_readme_noise_off_table_is_the_measured_file():

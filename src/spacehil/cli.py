@@ -176,6 +176,17 @@ def _norm(v) -> float | None:
     return math.sqrt(sum(float(x) ** 2 for x in v))
 
 
+def _run_on_note(fid: dict) -> str:
+    """``", 2 of them after the scenario's end (scored until 80 s)"`` for a run carried on."""
+    k = fid.get("run_on_collisions") or 0
+    if not k:
+        return ""
+    return (
+        f", {k} of them after the scenario's end: the same run carried on to "
+        f"{fid.get('scored_until_s', float('nan')):g} s"
+    )
+
+
 def fidelity_line(fid: dict) -> str:
     """One line of a run's fidelity over its first collisions (``summary["fidelity"]``).
 
@@ -190,7 +201,7 @@ def fidelity_line(fid: dict) -> str:
     """
     return (
         f"fidelity over the first {fid['n_expected']} collisions of the truth "
-        f"(N = {fid['n_collisions']}; {fid['n_compared']} rendered): "
+        f"(N = {fid['n_collisions']}; {fid['n_compared']} rendered{_run_on_note(fid)}): "
         f"max |ΔCoV| {_fmt(fid.get('max_abs_cov_error'), '.4f')}, "
         f"max |ΔF_peak|/F {_scaled(fid.get('max_abs_peak_force_rel_error'), 100, '.2f')} %, "
         f"max |Δt_c| {_scaled(fid.get('max_abs_duration_error_s'), 1e3, '.2f')} ms, "
@@ -466,6 +477,8 @@ def print_compare_tables(manifest: dict, summaries: dict[tuple[int, str], dict |
 
 def _print_compare_fidelity(title: str, fid_rows: list[tuple[str, dict]]) -> None:
     """One row per strategy: its fidelity over the first N collisions of the truth."""
+    from .runner import RUN_ON_FACTOR
+
     n = max(f.get("n_expected", 0) for _, f in fid_rows)
     table = Table(
         title=f"{title} - fidelity against the truth over its first {n} collisions",
@@ -487,7 +500,8 @@ def _print_compare_fidelity(title: str, fid_rows: list[tuple[str, dict]]) -> Non
     for strategy, f in fid_rows:
         table.add_row(
             strategy,
-            f"{f.get('n_compared', 0)}/{f.get('n_expected', 0)}",
+            f"{f.get('n_compared', 0)}/{f.get('n_expected', 0)}"
+            + ("+" if f.get("run_on_collisions") else ""),
             _fmt(f.get("max_abs_cov_error"), ".4f"),
             _scaled(f.get("max_abs_peak_force_rel_error"), 100, ".2f") + " %",
             _scaled(f.get("max_abs_duration_error_s"), 1e3, ".2f"),
@@ -498,7 +512,9 @@ def _print_compare_fidelity(title: str, fid_rows: list[tuple[str, dict]]) -> Non
         )
     console.print(table)
     console.print(
-        "largest errors over the first collisions of the truth (n: rendered/expected); "
+        "largest errors over the first collisions of the truth (n: rendered/expected; "
+        "+: some only after the scenario's end, the same run carried on for up to "
+        f"{RUN_ON_FACTOR:g} times its duration); "
         "F_peak: true contact force; t_c: real contact duration; Δdir: rebound direction; "
         "ω: relative angular velocity after the collision; E_n: kinetic energy after "
         "collision n, E_end at the run's last tick, E0 the initial one"

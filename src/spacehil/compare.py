@@ -131,11 +131,16 @@ _FIDELITY_RUN_KEYS = (
     "max_abs_energy_rel_error",
     "energy_rel_error",
     "t_final_s",
+    "run_on_collisions",
+    "scored_until_s",
 )
 FIDELITY_COLUMNS = ("point", "value", "strategy", *_FIDELITY_RUN_KEYS, "status")
 """The columns of ``fidelity.csv`` (:func:`spacehil.metrics.fidelity_summary`): over
 the first ``n_collisions`` collisions of the truth, the largest errors, and the
-energy error at the run's last tick ``t_final_s``."""
+energy error at the run's last tick ``t_final_s``. ``run_on_collisions``: how many of
+the compared collisions came only after the scenario's end, in the same run carried
+on until ``scored_until_s`` (:func:`spacehil.runner.run_on`; 0 where the run's own
+were enough)."""
 
 _ID_KEYS = (
     "n_collisions",

@@ -56,6 +56,13 @@ or as many as the truth has), ``max_abs_cov_error`` among them; and
 ``energy_rel_error = (E(t_f) - E_truth(t_f)) / E_0``, the kinetic energy at
 the run's last tick ``t_f`` against the truth's at the same time.
 
+The truth sets how many collisions are scored: a run that went to the end of
+the scenario with fewer (its contacts last longer, or its rebounds are
+slower, than space's) is carried on past it by :func:`spacehil.runner.run_on`,
+with the same seed, until it has rendered them, so that no strategy is scored
+over fewer collisions than another for being slow. Only a safety stop or a
+fault leaves a run with fewer (``n_compared < n_expected``).
+
 Offline analysis (numpy), not real-time.
 """
 
@@ -625,7 +632,8 @@ def fidelity_aggregates(rows: list[dict], n_truth: int, n_collisions: int | None
     dict
         ``n_collisions`` (``N``), ``n_truth``, ``n_expected = min(N,
         n_truth)``, ``n_compared`` (of those, how many the rendered run has:
-        fewer when it stopped early, and the maxima are then over those) and
+        fewer when it stopped early, and the maxima are then over those;
+        :func:`spacehil.runner.run_on` carries on a run that has not) and
         ``max_abs_cov_error``, ``max_abs_peak_force_rel_error``,
         ``max_abs_duration_error_s``, ``max_rebound_direction_error_deg``,
         ``max_angular_velocity_error_radps``, ``max_abs_energy_rel_error``

@@ -43,6 +43,7 @@ from .config import Scenario, as_scenario
 from .errors import ConfigError, RunFault
 from .logsink import make_sink
 from .metrics import (
+    FIDELITY_COLLISIONS,
     collision_table,
     contact_frequency,
     fidelity_summary,
@@ -65,6 +66,8 @@ __all__ = [
     "run_sweep",
     "RunResult",
     "summarize",
+    "run_on",
+    "RUN_ON_FACTOR",
     "preroll_ticks",
     "simulate_scenario_truth",
 ]
@@ -72,6 +75,10 @@ __all__ = [
 #: The longest chunk of ticks of one compiled call (read by :func:`run` at each
 #: call and passed on to the session and the log sink).
 CHUNK_TICKS = _DEFAULT_CHUNK_TICKS
+
+#: How much longer than the scenario a run is carried on, at most, to render
+#: the collisions its fidelity is scored over (:func:`run_on`).
+RUN_ON_FACTOR = 4.0
 
 
 @dataclass
@@ -240,7 +247,8 @@ def run(
             except subprocess.TimeoutExpired:  # pragma: no cover - compile here instead
                 side.kill()
         tr = session.simulate_truth()
-    summary = summarize(sc, tracker, tr, session.counters(), fault, done, loop_wall)
+    scored = run_on(sc, tracker, tr, noise_thread=noise_thread) if not fault else None
+    summary = summarize(sc, tracker, tr, session.counters(), fault, done, loop_wall, scored=scored)
     summary.update(sink.summary_entries())
     result = RunResult(scenario=sc, series=series, summary=summary, truth=tr, log=full)
     if fault and not is_safety_stop(fault):
@@ -250,6 +258,68 @@ def run(
             partial=result,
         )
     return result
+
+
+def run_on(
+    sc: Scenario,
+    tracker: RunTracker,
+    tr: TruthResult | None,
+    *,
+    n_fidelity: int | None = None,
+    noise_thread: bool = False,
+) -> RunTracker | None:
+    """The same run carried on past the scenario's end, to score the truth's first collisions.
+
+    A run's fidelity is scored over the first ``N`` collisions of the truth
+    (:data:`spacehil.metrics.FIDELITY_COLLISIONS`, or as many as the truth
+    has in the scenario's duration). A strategy that renders the contact
+    longer or the rebound slower than space has fewer of them by the end of
+    the scenario, and scoring it over those alone would spare it its later
+    collisions, whose errors are the larger (CoV_n is a product of the
+    collisions' restitutions). So a run that went to the end (no safety
+    stop, no fault) with fewer finished collisions than that is run again,
+    with the same scenario and seed for :data:`RUN_ON_FACTOR` times its
+    duration and nothing logged: its ticks up to the scenario's end are the
+    run's own (the sensor noise is drawn per chunk from the same seeded
+    generator), and its later collisions are the ones the run would have
+    rendered had it gone on. Whatever stops that run (a safety stop or a
+    fault after the scenario's end) ends the collisions it adds.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The run's scenario.
+    tracker : RunTracker
+        The run's own tracker, at its end.
+    tr : TruthResult or None
+        The ground truth (None: nothing is scored, nothing is run).
+    n_fidelity : int, optional
+        ``N`` (default :data:`spacehil.metrics.FIDELITY_COLLISIONS`).
+    noise_thread : bool
+        As for :func:`run`.
+
+    Returns
+    -------
+    RunTracker or None
+        The tracker of the longer run, or None where the run's own
+        collisions are enough (or there is no truth).
+    """
+    if tr is None:
+        return None
+    n_expected = min(FIDELITY_COLLISIONS if n_fidelity is None else n_fidelity, len(tr.collisions))
+    if len(tracker.collisions()) >= n_expected:
+        return None
+    longer = sc.with_updates(duration_s=RUN_ON_FACTOR * sc.duration_s)
+    chunk = CHUNK_TICKS
+    session = Session(longer, noise_thread=noise_thread, chunk_ticks=chunk)
+    sink = make_sink("none", longer, session.n_ticks, chunk_ticks=chunk)
+    scored = RunTracker(longer)
+    session.preroll()
+    try:
+        session.run(sink, scored)
+    finally:
+        sink.close()
+    return scored
 
 
 def run_sweep(
@@ -276,6 +346,8 @@ def summarize(
     done: int,
     loop_wall: float,
     n_fidelity: int | None = None,
+    *,
+    scored: RunTracker | None = None,
 ) -> dict:
     """Build the ``summary.json`` content of a run (from its tracker).
 
@@ -298,6 +370,15 @@ def summarize(
     n_fidelity : int, optional
         The number ``N`` of the truth's first collisions the run's fidelity
         figures look at (default :data:`spacehil.metrics.FIDELITY_COLLISIONS`).
+    scored : RunTracker, optional
+        The same run carried on past the scenario's end (:func:`run_on`):
+        ``comparison`` and the per-collision ``fidelity`` figures are then
+        taken from its collisions, as many as the run's own or the truth's
+        first ``N``, whichever is more; ``fidelity["scored_until_s"]`` says
+        how far it went (without it: the run's own end) and
+        ``fidelity["run_on_collisions"]`` how many of the compared
+        collisions only it rendered. ``collisions``, the identification and
+        the energy over the run stay the run's own.
 
     Returns
     -------
@@ -313,6 +394,16 @@ def summarize(
     ends = tracker.energy
     rendered = tracker.collisions()
     truth_coll = truth_collision_table(tr.collisions, v0) if tr is not None else []
+    if scored is not None:
+        n_keep = max(
+            len(rendered),
+            min(FIDELITY_COLLISIONS if n_fidelity is None else n_fidelity, len(truth_coll)),
+        )
+        score_coll, score_port = scored.collisions()[:n_keep], scored.port_records()[:n_keep]
+        scored_until = scored.energy.n_rows * sc.sample_time_s
+    else:
+        score_coll, score_port = rendered, tracker.port_records()
+        scored_until = None
     summary: dict[str, Any] = {
         "software": {"name": "spacehil", "version": __version__},
         "scenario": sc.model_dump(mode="json"),
@@ -326,7 +417,7 @@ def summarize(
         "counters": dict(counters),
         "collisions": rendered,
         "truth": {"collisions": truth_coll} if tr is not None else None,
-        "comparison": collision_table(rendered, truth_coll) if tr is not None else [],
+        "comparison": collision_table(score_coll, truth_coll) if tr is not None else [],
     }
     if get_strategy(sc.strategy).identifies:
         summary["identification"] = identification_summary(
@@ -354,8 +445,8 @@ def summarize(
     if tr is not None:
         n_last = min(ends.n_rows, len(tr.kinetic_energy_J)) - 1
         summary["fidelity"] = fidelity_summary(
-            rendered,
-            tracker.port_records(),
+            score_coll,
+            score_port,
             truth_coll,
             float(tr.kinetic_energy_J[0]) if len(tr.kinetic_energy_J) else float("nan"),
             ends.ke1,
@@ -363,4 +454,9 @@ def summarize(
             max(n_last, 0) * sc.sample_time_s,
             n_fidelity,
         )
+        fid = summary["fidelity"]
+        fid["scored_until_s"] = (
+            scored_until if scored_until is not None else done * sc.sample_time_s
+        )
+        fid["run_on_collisions"] = max(0, fid["n_compared"] - min(len(rendered), fid["n_expected"]))
     return summary
