@@ -158,6 +158,7 @@ def test_an_unreachable_dask_scheduler_is_a_clear_error(tmp_path):
                    "--scheduler", "nosuch"])  # fmt: skip
     assert res.exit_code == 2, res.output
     assert "--scheduler nosuch: no Dask scheduler reached" in _flat(res.output), res.output
+    assert not (tmp_path / "sw").exists(), "a sweep that cannot start writes nothing"
 
 
 def test_a_log_without_a_complete_tick_is_not_replayed(tmp_path):

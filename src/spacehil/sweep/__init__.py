@@ -149,7 +149,7 @@ def sweep(
         another sweep's results.
     """
     from .execute import Task, compute_truths, execute, make_pool, warm_up
-    from .results import write_batch
+    from .results import check_manifest, write_batch
 
     t0 = time.perf_counter()
     require_whole("workers", workers, 1)
@@ -161,17 +161,22 @@ def sweep(
     pts = points(spec)
     ids = [task_id(v) for v in pts]
     schema = _schema(spec, pts)
-    finished = finished_ids(out)  # first: a damaged results file is refused before any write
-    write_manifest(out, spec.describe(), spec.fingerprint(), len(pts))
+    # refused before any write: a damaged results file, another sweep's folder, and
+    # (below) workers that cannot start, such as an unreachable --scheduler
+    finished = finished_ids(out)
+    check_manifest(out, spec.fingerprint())
     todo = [(tid, v) for tid, v in zip(ids, pts, strict=True) if tid not in finished]
     n_failed = 0
-    if todo:
+    if not todo:
+        write_manifest(out, spec.describe(), spec.fingerprint(), len(pts))
+    else:
         base = spec.base_scenario.model_dump(mode="json")
         warm_up(base, truth=spec.truth)  # here, once, before any worker exists
         bar = _RichProgress() if progress is True else None
         report = bar.update if bar is not None else (progress or None)
         pool = make_pool(workers, scheduler)
         try:
+            write_manifest(out, spec.describe(), spec.fingerprint(), len(pts))
             pool.warm(base, spec.truth)
             truths: dict = {}
             if spec.truth:

@@ -236,24 +236,25 @@ def final_table(out_dir: str | Path, ids: list[str], schema: pa.Schema) -> pa.Ta
     return table.select(schema.names).cast(schema)
 
 
-def write_manifest(out_dir: str | Path, described: dict, fingerprint: str, n_points: int) -> None:
-    """Write ``sweep.json``, or check that the one there is the same sweep's.
+def check_manifest(out_dir: str | Path, fingerprint: str) -> None:
+    """Refuse a folder whose ``sweep.json`` is another sweep's, beside results; write nothing.
+
+    :func:`write_manifest` calls it first; :func:`spacehil.sweep.sweep` also calls it
+    before it starts its workers, so that nothing is written for a sweep that
+    cannot start.
 
     Parameters
     ----------
     out_dir : path
-        The sweep's folder (created if needed).
-    described : dict
-        :meth:`spacehil.sweep.SweepSpec.describe`.
+        The sweep's folder.
     fingerprint : str
         :meth:`spacehil.sweep.SweepSpec.fingerprint`.
-    n_points : int
-        Points of the sweep.
 
     Raises
     ------
     ConfigError
-        If the folder holds the results of a sweep with another fingerprint.
+        If the folder holds the results of a sweep with another fingerprint, or
+        results beside a ``sweep.json`` that cannot be read.
     """
     out = Path(out_dir)
     path = out / MANIFEST
@@ -274,6 +275,30 @@ def write_manifest(out_dir: str | Path, described: dict, fingerprint: str, n_poi
                 f"{out}: holds the results of another sweep (its base scenario or [set] "
                 "differs); use another --out, or delete the folder"
             )
+
+
+def write_manifest(out_dir: str | Path, described: dict, fingerprint: str, n_points: int) -> None:
+    """Write ``sweep.json``, or check that the one there is the same sweep's.
+
+    Parameters
+    ----------
+    out_dir : path
+        The sweep's folder (created if needed).
+    described : dict
+        :meth:`spacehil.sweep.SweepSpec.describe`.
+    fingerprint : str
+        :meth:`spacehil.sweep.SweepSpec.fingerprint`.
+    n_points : int
+        Points of the sweep.
+
+    Raises
+    ------
+    ConfigError
+        If the folder holds the results of a sweep with another fingerprint.
+    """
+    check_manifest(out_dir, fingerprint)
+    out = Path(out_dir)
+    path = out / MANIFEST
     from .. import __version__
 
     out.mkdir(parents=True, exist_ok=True)
