@@ -236,8 +236,18 @@ def test_no_robot_packet_stops(wall, tmp_path):
 def test_the_rig_driver_is_built_from_the_addresses_given(wall):
     assert parse_address("10.0.0.2:49152") == ("10.0.0.2", 49152)
     assert parse_address(":49001") == ("127.0.0.1", 49001)
+    assert parse_address(" 49001 ") == ("127.0.0.1", 49001)  # hil's options take a port alone
     with pytest.raises(ConfigError, match="HOST:PORT"):
         parse_address("localhost:http")
+    for bad in ("", "sensor", "-1", "host:65536"):
+        with pytest.raises(ConfigError, match=f"address '{bad}'"):
+            parse_address(bad)
+    # the one parser underneath, the drivers' and the emulator's: no port alone there
+    from spacehil.hw import net
+
+    assert net.parse_address("10.0.0.2:7", bare_port=False) == parse_address("10.0.0.2:7")
+    with pytest.raises(ValueError, match="expected HOST:PORT"):
+        net.parse_address("49001")
     with pytest.raises(ConfigError, match="--rsi-bind: .*0..65535"):
         rig_driver(wall, "127.0.0.1:70000", None)
     with pytest.raises(ConfigError, match="--netft: .*HOST:PORT"):

@@ -24,7 +24,9 @@ __all__ = [
 LOOPBACK = "127.0.0.1"
 
 
-def parse_address(text: str | tuple, default_host: str = LOOPBACK) -> tuple[str, int]:
+def parse_address(
+    text: str | tuple, default_host: str = LOOPBACK, *, bare_port: bool = False
+) -> tuple[str, int]:
     """Parse ``"HOST:PORT"`` (or ``":PORT"``, or a ``(host, port)`` tuple) into ``(host, port)``.
 
     Parameters
@@ -33,6 +35,8 @@ def parse_address(text: str | tuple, default_host: str = LOOPBACK) -> tuple[str,
         The address; a missing host is ``default_host``.
     default_host : str
         Host used when ``text`` gives only a port.
+    bare_port : bool
+        Also take ``"PORT"`` alone (``spacehil hil``'s options).
 
     Returns
     -------
@@ -47,13 +51,15 @@ def parse_address(text: str | tuple, default_host: str = LOOPBACK) -> tuple[str,
         host, port = text
     else:
         host, sep, port = str(text).strip().rpartition(":")
-        if not sep:
+        if not sep and not (bare_port and port.isdigit()):
             raise ValueError(f"address {text!r}: expected HOST:PORT")
     host = str(host).strip() or default_host
     try:
         port = int(port)
     except (TypeError, ValueError):
-        raise ValueError(f"address {text!r}: port {port!r} is not an integer") from None
+        raise ValueError(
+            f"address {text!r}: port {port!r} is not an integer (expected HOST:PORT)"
+        ) from None
     if not 0 <= port <= 65535:
         raise ValueError(f"address {text!r}: port {port} is outside 0..65535")
     return host, port

@@ -163,6 +163,9 @@ class HilResult:
 def parse_address(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
     """``"HOST:PORT"`` (or ``":PORT"``, ``"PORT"``) -> ``(host, port)``.
 
+    :func:`spacehil.hw.net.parse_address` (the drivers' and the emulator's),
+    taking a port alone as well, and raising a ``ConfigError``.
+
     Parameters
     ----------
     text : str
@@ -178,16 +181,12 @@ def parse_address(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]
     spacehil.errors.ConfigError
         For anything else.
     """
-    host, sep, port = text.rpartition(":")
-    if not sep:
-        host, port = "", text
+    from ..hw.net import parse_address as parse_host_port
+
     try:
-        p = int(port)
-    except ValueError:
-        raise ConfigError(f"address {text!r}: expected HOST:PORT") from None
-    if not 0 <= p < 65536:
-        raise ConfigError(f"address {text!r}: port must be 0..65535 (0: any free port)")
-    return (host or default_host), p
+        return parse_host_port(text, default_host, bare_port=True)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def rig_driver(scenario: Scenario, rsi_bind: str | None, netft: str | None, **options):
