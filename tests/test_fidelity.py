@@ -487,6 +487,7 @@ def test_contested_cell_with_the_noise_off_is_each_strategys_bias(monkeypatch, s
         assert fresh["max_abs_cov_error"] == want, name
     assert a < 0.1 * b and b > theirs_filed, (a, b)
     assert f"`hifi` is {a:.4f} and `tdpn2port` {b:.4f}" in flat
+    assert f"22 ms `tdpn2port` has a bias of {b:.4f} (noise off, below)" in flat
 
 
 def test_readme_noise_off_table_is_the_measured_file():
