@@ -257,8 +257,10 @@ def test_compare_save_critical_delay_and_the_simdriver_seed_name_a_bad_argument(
             SimDriver(VW, seed=seed)
 
 
-def test_a_nan_in_any_numeric_field_of_a_scenario_is_refused():
-    """Every number of the scenario (scalars, vectors, tables), one NaN at a time."""
+@pytest.mark.parametrize("spell", ["nan", "string"])
+def test_a_nan_or_a_string_in_any_numeric_field_of_a_scenario_is_refused(spell):
+    """Every number of the scenario (scalars, vectors, tables), one at a time: a NaN,
+    or the same number spelled as a string (pydantic's lax mode read it as the number)."""
     sc = spacehil.load_scenario(VW)
 
     def leaves(model, prefix=""):
@@ -272,14 +274,17 @@ def test_a_nan_in_any_numeric_field_of_a_scenario_is_refused():
     def number(x):
         return isinstance(x, int | float) and not isinstance(x, bool)
 
+    def bad_of(x):
+        return math.nan if spell == "nan" else str(x)
+
     tried, accepted = 0, []
     for path, v in leaves(sc):
         if number(v):
-            bad = math.nan
+            bad = bad_of(v)
         elif isinstance(v, tuple) and v and all(number(x) for x in v):
-            bad = [math.nan, *v[1:]]
+            bad = [bad_of(v[0]), *v[1:]]
         elif isinstance(v, tuple) and v and all(isinstance(r, tuple) for r in v):
-            bad = [[math.nan, *v[0][1:]], *map(list, v[1:])]
+            bad = [[bad_of(v[0][0]), *v[0][1:]], *map(list, v[1:])]
         else:
             continue
         tried += 1
@@ -287,6 +292,7 @@ def test_a_nan_in_any_numeric_field_of_a_scenario_is_refused():
             sc.with_updates(**{path: bad})
         except ConfigError as exc:
             assert str(exc).startswith(path), str(exc)
+            assert spell == "nan" or "not a string" in str(exc), str(exc)
         else:
             accepted.append(path)
     assert tried >= 100 and accepted == []

@@ -38,7 +38,7 @@ from .compensation.passivity import PassivityConfig
 from .dynamics import check_inertia
 from .errors import ConfigError
 from .faults.schedule import FaultsConfig
-from .schema import Finite, NonNegFloat, PosFloat, SectionModel, Vec3, _has_bool
+from .schema import Finite, NonNegFloat, PosFloat, SectionModel, Vec3, _not_a_number
 from .sizes import MAX_DELAY_TICKS
 
 #: Longest first-order lag (servo, rail, sensor) in ticks: the pre-roll lasts
@@ -95,8 +95,9 @@ def _ticks(field: str, value: float, dt: float, most: int = MAX_DELAY_TICKS) -> 
 
 
 def _inertia_field(v: Any, name: str) -> tuple[tuple[float, float, float], ...]:
-    if _has_bool(v):
-        raise ValueError("must be numbers, not booleans")
+    what = _not_a_number(v)
+    if what:
+        raise ValueError(f"must be numbers, not {what}")
     arr = np.asarray(v, dtype=np.float64)
     if arr.shape == (3,):
         arr = np.diag(arr)

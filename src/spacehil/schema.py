@@ -25,15 +25,15 @@ Vec3 = tuple[Finite, Finite, Finite]
 
 
 def _numeric(annotation: Any) -> bool:
-    """True if ``annotation`` expects a number (float or int) and never a bool."""
+    """True if ``annotation`` expects a number (float or int), and never a bool or a string."""
     seen: set[int] = set()
-    found = [False, False]  # [number, bool]
+    found = [False, False]  # [number, bool or str]
 
     def walk(t: Any) -> None:
         if id(t) in seen:
             return
         seen.add(id(t))
-        if t is bool:
+        if t is bool or t is str:
             found[1] = True
         elif t is float or t is int:
             found[0] = True
@@ -46,22 +46,29 @@ def _numeric(annotation: Any) -> bool:
     return found[0] and not found[1]
 
 
-def _has_bool(v: Any) -> bool:
-    """True if ``v`` is a boolean or a (nested) list or tuple holding one."""
+def _not_a_number(v: Any) -> str | None:
+    """``"a boolean"`` or ``"a string"`` if ``v`` is one or a (nested) list or tuple holds one."""
     if v is True or v is False:
-        return True
+        return "a boolean"
+    if type(v) is str:
+        return "a string"
     if type(v) is list or type(v) is tuple:
         for x in v:
-            if x is True or x is False or ((type(x) is list or type(x) is tuple) and _has_bool(x)):
-                return True
-    return False
+            if x is True or x is False or type(x) is str:
+                return _not_a_number(x)
+            if type(x) is list or type(x) is tuple:
+                what = _not_a_number(x)
+                if what:
+                    return what
+    return None
 
 
 class SectionModel(BaseModel):
     """Base of every scenario section: unknown fields forbidden, frozen, defaults validated.
 
-    A boolean (``mass_kg = true``) is refused where the field expects a
-    number, instead of pydantic's lax reading of it as 1 or 0. The check is
+    A boolean (``mass_kg = true``) or a string (``mass_kg = "300"``) is
+    refused where the field expects a number, instead of pydantic's lax
+    reading of it as 1 or 0, or as the number the string spells. The check is
     one model-level validator per section (a per-field one cost a Python call
     for every field of every section: a third of a scenario's validation),
     and its error carries the field's location as pydantic's own do.
@@ -74,17 +81,19 @@ class SectionModel(BaseModel):
     def _no_bool_for_numbers(cls, data: Any) -> Any:
         if not isinstance(data, dict):
             return data
-        errors = [
-            InitErrorDetails(type=_BOOL_FOR_NUMBER, loc=(name,), input=data[name])
-            for name in _numeric_fields(cls)
-            if name in data and _has_bool(data[name])
-        ]
+        errors = []
+        for name in _numeric_fields(cls):
+            what = _not_a_number(data[name]) if name in data else None
+            if what:
+                error = PydanticCustomError(
+                    "not_a_number", "must be a number, not {what}", {"what": what}
+                )
+                errors.append(InitErrorDetails(type=error, loc=(name,), input=data[name]))
         if errors:
             raise ValidationError.from_exception_data(cls.__name__, errors)
         return data
 
 
-_BOOL_FOR_NUMBER = PydanticCustomError("bool_for_number", "must be a number, not a boolean")
 _NUMERIC: dict[type, tuple[str, ...]] = {}
 
 
