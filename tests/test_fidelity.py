@@ -329,6 +329,15 @@ def test_a_slow_run_is_scored_over_the_truths_collisions(slow_contacts):
     assert len(fid["collisions"]) == len(comp)
 
 
+def test_a_run_too_long_to_carry_on_is_scored_over_its_own(monkeypatch):
+    monkeypatch.setattr(runner, "RUN_ON_FACTOR", 1e9)  # more ticks than a scenario may have
+    res = spacehil.run(SCENARIOS / "soft_wall.toml", "tdpn2port",
+                       **{"robot.transport_delay_s": 0.022})  # fmt: skip
+    fid = res.summary["fidelity"]
+    assert fid["n_compared"] == len(res.summary["collisions"]) < fid["n_expected"]
+    assert fid["run_on_collisions"] == 0 and fid["scored_until_s"] == res.summary["duration_s"]
+
+
 def test_a_run_with_the_truths_collisions_or_stopped_is_not_carried_on():
     _, enough = _fid(VW, "tdpa", duration_s=8.0)
     stopped, short = _fid(VW, "none", **{"robot.transport_delay_s": 0.042})

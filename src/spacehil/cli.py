@@ -177,7 +177,7 @@ def _norm(v) -> float | None:
 
 
 def _run_on_note(fid: dict) -> str:
-    """``", 2 of them after the scenario's end (scored until 80 s)"`` for a run carried on."""
+    """``", 2 of them after the scenario's end: the same run carried on to 80 s"`` (or "")."""
     k = fid.get("run_on_collisions") or 0
     if not k:
         return ""
@@ -513,7 +513,7 @@ def _print_compare_fidelity(title: str, fid_rows: list[tuple[str, dict]]) -> Non
     console.print(table)
     console.print(
         "largest errors over the first collisions of the truth (n: rendered/expected; "
-        "+: some only after the scenario's end, the same run carried on for up to "
+        "+: some only after the scenario's end, the same run carried on for "
         f"{RUN_ON_FACTOR:g} times its duration); "
         "F_peak: true contact force; t_c: real contact duration; Δdir: rebound direction; "
         "ω: relative angular velocity after the collision; E_n: kinetic energy after "

@@ -60,8 +60,9 @@ The truth sets how many collisions are scored: a run that went to the end of
 the scenario with fewer (its contacts last longer, or its rebounds are
 slower, than space's) is run again by :func:`spacehil.runner.run_on` with the
 same seed for 4 times the duration, and its collisions are scored, so that no
-strategy is scored over fewer collisions than another for being slow. Only a safety stop or a
-fault leaves a run with fewer (``n_compared < n_expected``).
+strategy is scored over fewer collisions than another for being slow. A
+safety stop or a fault, or contacts that never let go, leave a run with fewer
+(``n_compared < n_expected``).
 
 Offline analysis (numpy), not real-time.
 """

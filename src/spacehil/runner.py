@@ -76,8 +76,9 @@ __all__ = [
 #: call and passed on to the session and the log sink).
 CHUNK_TICKS = _DEFAULT_CHUNK_TICKS
 
-#: How much longer than the scenario a run is carried on, at most, to render
-#: the collisions its fidelity is scored over (:func:`run_on`).
+#: How many times the scenario's duration a run is carried on for (all of it:
+#: the loop has no stop on a count) to render the collisions its fidelity is
+#: scored over (:func:`run_on`).
 RUN_ON_FACTOR = 4.0
 
 
@@ -302,14 +303,19 @@ def run_on(
     -------
     RunTracker or None
         The tracker of the longer run, or None where the run's own
-        collisions are enough (or there is no truth).
+        collisions are enough, there is no truth, or the longer run would
+        have more ticks than a scenario may (the run is then scored over
+        its own collisions).
     """
     if tr is None:
         return None
     n_expected = min(FIDELITY_COLLISIONS if n_fidelity is None else n_fidelity, len(tr.collisions))
     if len(tracker.collisions()) >= n_expected:
         return None
-    longer = sc.with_updates(duration_s=RUN_ON_FACTOR * sc.duration_s)
+    try:
+        longer = sc.with_updates(duration_s=RUN_ON_FACTOR * sc.duration_s)
+    except ConfigError:  # more ticks than a run may have: scored over its own
+        return None
     chunk = CHUNK_TICKS
     session = Session(longer, noise_thread=noise_thread, chunk_ticks=chunk)
     sink = make_sink("none", longer, session.n_ticks, chunk_ticks=chunk)
