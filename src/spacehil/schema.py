@@ -78,7 +78,7 @@ class SectionModel(BaseModel):
 
     @model_validator(mode="before")
     @classmethod
-    def _no_bool_for_numbers(cls, data: Any) -> Any:
+    def _numbers_only(cls, data: Any) -> Any:
         if not isinstance(data, dict):
             return data
         errors = []
