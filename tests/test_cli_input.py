@@ -85,6 +85,17 @@ def test_an_output_folder_that_is_a_file_is_refused_for_every_command(tmp_path):
     assert afile.read_text() == "kept\n"
 
 
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc")
+def test_an_output_folder_that_cannot_be_written_is_refused_before_the_run():
+    """/proc takes no folders, even from root (whom permission bits would let pass)."""
+    out = Path("/proc/spacehil-out/run")
+    for argv in (["run", VW], ["compare", VW], ["sweep", SWEEP]):
+        res = _invoke([*argv, "--out", str(out)])
+        assert res.exit_code == 2, f"{argv[0]}: exit {res.exit_code}: {res.output}"
+        assert f"'--out': {out}: /proc cannot be written" in _flat(res.output), res.output
+        assert "Traceback" not in res.output
+
+
 @pytest.mark.parametrize(
     "content, reason",
     [(b"\xff\xfe garbage", "not UTF-8 text (byte 0): not a scenario file"),

@@ -8,11 +8,13 @@ value is refused the same way wherever it enters.
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 from pathlib import Path
 
 from .errors import ConfigError
 
-__all__ = ["file_in_the_way", "require_positive", "require_whole"]
+__all__ = ["file_in_the_way", "cannot_write", "require_positive", "require_whole"]
 
 
 def file_in_the_way(path: str | Path) -> Path | None:
@@ -25,6 +27,24 @@ def file_in_the_way(path: str | Path) -> Path | None:
     while not p.exists() and p != p.parent:
         p = p.parent
     return p if p.exists() and not p.is_dir() else None
+
+
+def cannot_write(path: str | Path) -> str | None:
+    """Why the folder ``path`` cannot be written (or created), or None if it can.
+
+    Tried, not guessed from permission bits (root passes those, and a
+    read-only mount or ``/proc`` does not say so in them): a temporary
+    folder is made in ``path``, or in the nearest of its parents that
+    exists, and removed at once. Call :func:`file_in_the_way` first.
+    """
+    p = Path(path)
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".spacehil-", dir=p))
+    except OSError as exc:
+        return f"{p} cannot be written ({exc.strerror or exc})"
+    return None
 
 
 def require_positive(name: str, value) -> float:

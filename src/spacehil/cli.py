@@ -83,13 +83,19 @@ def _host(value: str) -> str:
 
 
 def _out_dir(value: Path | None) -> Path | None:
-    """An output folder: it, or the nearest of its parents that exists, is a folder."""
-    from .checks import file_in_the_way
+    """An output folder: it, or the nearest of its parents that exists, is a
+    folder that can be written (checked before the run, whose results it is to hold)."""
+    from .checks import cannot_write, file_in_the_way
 
-    p = None if value is None else file_in_the_way(value)
+    if value is None:
+        return value
+    p = file_in_the_way(value)
     if p is not None:
         where = "is a file" if p == value else f"is inside {p}, a file"
         raise typer.BadParameter(f"{value} {where}, not a folder")
+    why = cannot_write(value)
+    if why is not None:
+        raise typer.BadParameter(f"{value}: {why}")
     return value
 
 
