@@ -175,3 +175,48 @@ def test_a_strategy_can_lead_the_command():
     np.testing.assert_allclose(led[:-5], plain[5:], rtol=0, atol=1e-9)
     np.testing.assert_allclose(shifted[:-5], plain[5:], rtol=0, atol=1e-9)
     assert np.abs(led[:-5] - plain[:-5]).max() > 1e-6  # it did move the command
+
+
+#: every estimate whose default copies the rig's sensor (its datasheet values, SPEC 8),
+#: set as the shipped scenarios' sensor says
+SENSOR_ESTIMATES = {
+    "compensation.lead.time_constant_s": 0.002,
+    "compensation.identification.sensor_time_constant_s": 0.002,
+    "compensation.identification.sensor_delay_s": 0.0,
+    "compensation.identification.min_measurement_noise_N": 0.5 * 2**0.5,
+    "compensation.hifi.sensor_lag_s": 0.002,
+    "compensation.hifi.sensor_noise_N": 0.5,
+}
+#: the datasheet copies in the controller's records: what the sensor's fields may move
+DATASHEET_FIELDS = {
+    "lead_gain", "id_R_min", "id_settle", "id_lag", "id_delay_len", "hifi_tau_m",
+    "hifi_noise_floor", "id_R",
+}  # fmt: skip
+OTHER_SENSOR = {
+    "sensor.time_constant_s": 0.004,
+    "sensor.transport_delay_s": 0.003,
+    "sensor.noise_force_N": 1.0,
+    "sensor.noise_moment_Nm": 0.2,
+}
+
+
+def _moved(a, b) -> set[str]:
+    return {n for n in a.arr.dtype.names if a.arr[n].tobytes() != b.arr[n].tobytes()}
+
+
+@pytest.mark.parametrize("strategy", spacehil.compensation.strategy_names())
+def test_the_rigs_sensor_reaches_a_controller_only_through_its_datasheet_defaults(strategy):
+    """With its sensor estimates given, a controller is the same whatever the rig's sensor;
+    without, only the fields that copy the datasheet move (SPEC 8: tested wrong in
+    ``docs/sensor_estimate.py``, whose table the README has)."""
+    sc = spacehil.load_scenario(SCENARIOS / "docking_2p2hz.toml", strategy=strategy)
+    given = sc.with_updates(**SENSOR_ESTIMATES)
+    m0, d0 = build_controller(given)
+    m1, d1 = build_controller(given.with_updates(**OTHER_SENSOR))
+    assert _moved(m0, m1) == set() and _moved(d0, d1) == set()
+    m0, d0 = build_controller(sc)
+    m1, d1 = build_controller(sc.with_updates(**OTHER_SENSOR))
+    moved = _moved(m0, m1) | _moved(d0, d1)
+    assert moved and moved <= DATASHEET_FIELDS, moved
+    # the estimates given are the defaults' values here: the same controller
+    assert build_controller(given)[0].arr.tobytes() == build_controller(sc)[0].arr.tobytes()

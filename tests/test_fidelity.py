@@ -559,3 +559,26 @@ def test_readme_over_noise_draws_is_the_measured_file():
     worst = max(r["hifi"] for sc in ("virtual_wall", "docking_2p2hz")
                 for c in table[sc].values() for r in c["errors"])  # fmt: skip
     assert f"worst {100 * worst:.2f} %" in flat.replace("\n", " ")
+
+
+def test_readme_sensor_lag_table_is_the_measured_file(monkeypatch):
+    """The README's table of every strategy with its sensor-lag estimates wrong is
+    ``docs/sensor_estimate.json``'s; ``hifi``'s +1 ms cell on the virtual wall measured
+    again, and the README's range for it."""
+    monkeypatch.chdir(DOCS.parent)
+    se = load_script("docs/sensor_estimate.py")
+    table = json.loads((DOCS / "sensor_estimate.json").read_text())
+    readme = (DOCS.parent / "README.md").read_text()
+    flat = "\n".join(line.strip() for line in readme.splitlines())  # the table is in a bullet
+    assert se.markdown(table) in flat
+    ft = load_script("docs/fidelity_table.py")
+    fresh, _ = ft.cell("virtual_wall", "hifi", 0.004, True, **se.estimates(0.003))
+    filed = table["virtual_wall"]["hifi"]["+1 ms"]["max_abs_cov_error"]
+    assert fresh["max_abs_cov_error"] == pytest.approx(filed, rel=1e-6, abs=1e-9)
+    hifi = [table[sc]["hifi"][lb]["max_abs_cov_error"] for sc in se.SCENARIOS
+            for lb in se.VARIANTS if lb != "right"]  # fmt: skip
+    right = max(table[sc]["hifi"]["right"]["max_abs_cov_error"] for sc in se.SCENARIOS)
+    assert min(hifi) > 20 * right  # the finding: misaligned force and kinematics
+    words = " ".join(readme.split())
+    assert f"`hifi` and `tdpn2port` {100 * min(hifi):.0f}-{100 * max(hifi):.0f} %" in words
+    assert f"a wrong estimate there costs {100 * min(hifi):.0f}-{100 * max(hifi):.0f} %" in words

@@ -95,6 +95,11 @@ class HifiConfig(SectionModel):
         description="estimate of the sensor's lag plus delay, also led (default: the datasheet "
         "values sensor.time_constant_s + sensor.transport_delay_s)",
     )
+    sensor_noise_N: NonNegFloat | None = Field(
+        None,
+        description="estimate of the sensor's force noise sigma, whose four times is the force "
+        "that counts as a contact's rise (default: the datasheet value sensor.noise_force_N)",
+    )
     lag_adaptation_time_s: NonNegFloat = Field(
         0.1,
         description="time constant of the online estimate of the robot's total lag from "
@@ -171,8 +176,9 @@ def _tip_mobility(sc) -> np.ndarray:
 def _build(sc, cfg: HifiConfig) -> dict:
     td, ts = cfg.robot_delay_s, cfg.servo_time_constant_s
     tm = cfg.sensor_lag_s
-    if tm is None:
+    if tm is None:  # the datasheet's values (SPEC 8: tested wrong, tests/test_hifi.py)
         tm = sc.sensor.time_constant_s + sc.sensor.transport_delay_s
+    sigma = cfg.sensor_noise_N if cfg.sensor_noise_N is not None else sc.sensor.noise_force_N
     return dict(
         hifi_tau_d=td,
         hifi_tau_s=ts,
@@ -181,7 +187,7 @@ def _build(sc, cfg: HifiConfig) -> dict:
         hifi_margin=cfg.window_margin_m,
         hifi_s_gain=0.05,
         hifi_s_force=10.0,
-        hifi_noise_floor=4.0 * max(sc.sensor.noise_force_N, 0.05),
+        hifi_noise_floor=4.0 * max(sigma, 0.05),
         hifi_predict=1 if cfg.contact_prediction else 0,
         hifi_W=_tip_mobility(sc),
         hifi_adapt=(
