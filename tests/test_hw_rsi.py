@@ -112,6 +112,14 @@ GOOD = format_rob(1, AXES, (0.0,))
         GOOD.replace(b'A2="-80.250000"', b'A2="nan"'),
         b'<!DOCTYPE r [<!ENTITY a "aaaa">]>' + GOOD,  # entities refused outright
         GOOD[:-6] + b"<Pad>" + b"x" * 5000 + b"</Pad></Rob>",  # over the size limit
+        GOOD.replace(b"<IPOC>1</IPOC>", b"<IPOC>18446744073709551616</IPOC>"),  # 2^64
+        GOOD.replace(b"<IPOC>1</IPOC>", b"<IPOC>" + b"9" * 400 + b"</IPOC>"),
+        # an entity declaration in UTF-16, where a byte search for "<!" finds nothing
+        (
+            '<?xml version="1.0" encoding="UTF-16"?><!DOCTYPE Rob [<!ENTITY n "42">]>'
+            + GOOD.decode().replace("<IPOC>1</IPOC>", "<IPOC>&n;</IPOC>")
+        ).encode("utf-16"),
+        GOOD.replace(b"KUKA", "KÜKA".encode()),  # not ASCII
     ],
 )
 def test_malformed_rob_raises_format_error(data):
@@ -261,6 +269,37 @@ def test_malformed_and_strangers_counted_and_dropped(link):
         stranger.close()
     cnt = drv.counters()
     assert cnt["strangers"] == 1 and cnt["malformed"] == 3 and cnt["packets"] == 2
+
+
+def test_a_garbage_datagram_first_does_not_become_the_peer(link):
+    drv, robot = link(peer=None)
+    _, m, _, _ = _records()
+    first = FakeRobot(drv.address)
+    try:
+        first.send(b"garbage")  # before the robot's first packet
+        robot.rob(100)
+        ok = any(drv.read(m, 1.0) for _ in range(3))
+        assert ok and drv.peer == robot.address
+    finally:
+        first.close()
+    assert drv.counters()["malformed"] == 1 and drv.counters()["strangers"] == 0
+
+
+def test_one_packet_far_ahead_does_not_lock_the_link(link):
+    """A bogus IPOC far ahead (or a restarted controller): the next packets look old;
+    after three in a row the driver takes up the sequence again and answers."""
+    drv, robot = link()
+    _, m, _, c = _records()
+    answered = []
+    for ipoc in (1000, 1004, 10**12, 1008, 1012, 1016, 1020, 1024):
+        robot.rob(ipoc)
+        if drv.read(m, 0.5):
+            c["q"][:] = m["q"]
+            drv.write(c)
+            answered.append(robot.answer().ipoc)
+    assert answered == [1000, 1004, 10**12, 1016, 1020, 1024]
+    cnt = drv.counters()
+    assert cnt["ipoc_backwards"] == 3 and cnt["ipoc_resyncs"] == 1
 
 
 def test_configured_peer_only(link):

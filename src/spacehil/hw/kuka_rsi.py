@@ -67,11 +67,15 @@ Conventions
   answering every later packet so, holding the last correction): a
   controlled stop before the robot's Timeout would trip.
 
-Never raises on input from the network: a packet too long, not XML, with
-DTD/entity declarations (refused outright), a wrong root or ``Type``, a
-missing or non-numeric field is counted (``malformed``) and dropped; a
-packet from any host but the peer (the configured one, or the first sender
-if none is configured) is counted (``strangers``) and dropped. Parsing uses
+Never raises on input from the network: a packet too long, not ASCII, not
+XML, with DTD/entity declarations (refused outright), a wrong root or
+``Type``, a missing or non-numeric field or an IPOC beyond 2^53 is counted
+(``malformed``) and dropped; a packet from any host but the peer (the
+configured one, or the first sender of a valid ``<Rob>`` if none is
+configured) is counted (``strangers``) and dropped. An IPOC that is not
+ahead of the last one is dropped (``ipoc_backwards``), and after three in a
+row the driver takes up the new sequence (``ipoc_resyncs``), so neither a
+restarted controller nor one bogus packet far ahead locks the link. Parsing uses
 the standard library's ElementTree on a packet of at most
 ``max_packet_bytes``.
 
@@ -185,7 +189,7 @@ class RsiConfig(BaseModel):
     ``bind``: the ``HOST:PORT`` the driver listens on (default
     ``127.0.0.1:59152``; on a rig, the PC's address on the RSI network);
     ``peer``: the controller's ``HOST:PORT`` (port 0: any port of that host;
-    None: the first sender); ``cycle_s``: the interpolation cycle (0.004
+    None: the first sender of a valid ``<Rob>``); ``cycle_s``: the interpolation cycle (0.004
     ``IPO_FAST``, 0.012 ``IPO``); ``ipoc_step``: IPOC increase per cycle
     (default the cycle in ms); ``correction``: ``"absolute"`` or
     ``"relative"`` (module docstring); ``timeout_cycles``: the controller's
@@ -315,13 +319,27 @@ class SenPacket:
     stop: bool
 
 
+#: The largest IPOC taken (2^53: exact as a float, and far beyond any controller's
+#: millisecond count); a larger one is malformed, not a time stamp.
+MAX_IPOC = 2**53
+
+#: Packets of the peer in a row whose IPOC is not ahead of the last one accepted,
+#: after which the driver takes the next as the new sequence (``ipoc_resyncs``): a
+#: controller restarted, or one bogus packet far ahead, must not lock the link.
+IPOC_RESYNC_AFTER = 3
+
+
 def _root(data: bytes, name: str, type_: str | None, max_bytes: int) -> ET.Element:
     if len(data) > max_bytes:
         raise RsiFormatError(f"{len(data)} bytes, more than the {max_bytes} allowed")
-    if b"<!" in data:
+    try:  # the controller's XML is ASCII; UTF-16 would hide a "<!" from the check below
+        text = data.decode("ascii")
+    except UnicodeDecodeError as exc:
+        raise RsiFormatError(f"not ASCII text (byte {exc.start})") from None
+    if "<!" in text:
         raise RsiFormatError("DTD, entity or comment declarations are refused")
     try:
-        root = ET.fromstring(data)
+        root = ET.fromstring(text)
     except (ET.ParseError, ValueError, LookupError) as exc:  # LookupError: unknown encoding
         raise RsiFormatError(f"not XML: {exc}") from None
     if root.tag != name:
@@ -351,6 +369,8 @@ def _ipoc(root: ET.Element, tag: str) -> int:
         raise RsiFormatError(f"<{tag}>{el.text!r}</{tag}> is not an integer") from None
     if v < 0:
         raise RsiFormatError(f"<{tag}> {v} is negative")
+    if v > MAX_IPOC:
+        raise RsiFormatError(f"<{tag}> {v} is beyond {MAX_IPOC} (2^53)")
     return v
 
 
@@ -611,7 +631,7 @@ _DEFAULT_CONFIG = RsiConfig()
 _COUNTERS = (
     "packets", "replies", "malformed", "strangers", "ipoc_gaps", "ipoc_missing",
     "ipoc_backwards", "stale", "unanswered", "late_replies", "stop_replies",
-    "nonfinite_commands", "writes_without_packet", "socket_errors",
+    "nonfinite_commands", "writes_without_packet", "socket_errors", "ipoc_resyncs",
 )  # fmt: skip
 
 #: Most packets :meth:`RsiDriver.read` looks at in one call (strangers and
@@ -670,6 +690,7 @@ class RsiDriver:
         self._last: RobPacket | None = None
         self._last_t: float | None = None
         self._last_ipoc: int | None = None
+        self._behind = 0  # packets in a row not ahead of the last accepted IPOC
         self._last_delay: int | None = None
         self._late_prev = 0
         self._unanswered_prev = 0
@@ -741,9 +762,9 @@ class RsiDriver:
 
     def _accept(self, data: bytes, addr) -> RobPacket | None:
         """Check the sender and parse; count and drop what is not a usable packet."""
-        if self._peer is None:
-            self._peer = addr
-        elif addr[0] != self._peer[0] or (self._peer[1] != 0 and addr[1] != self._peer[1]):
+        if self._peer is not None and (
+            addr[0] != self._peer[0] or (self._peer[1] != 0 and addr[1] != self._peer[1])
+        ):
             self._c["strangers"] += 1
             return None
         cfg = self.config
@@ -752,6 +773,8 @@ class RsiDriver:
         except RsiFormatError:
             self._c["malformed"] += 1
             return None
+        if self._peer is None:  # the first sender of a valid <Rob>, not of any datagram
+            self._peer = addr
         if cfg.rail_axis is not None:  # the rail is part of q: a packet without it is unusable
             k = cfg.tags.ext_names.index(cfg.rail_axis)
             if k >= len(pkt.ext_mm) or math.isnan(pkt.ext_mm[k]):
@@ -826,7 +849,12 @@ class RsiDriver:
             d = pkt.ipoc - self._last_ipoc
             if d <= 0:
                 c["ipoc_backwards"] += 1
-                return None
+                self._behind += 1
+                if self._behind < IPOC_RESYNC_AFTER:
+                    return None
+                c["ipoc_resyncs"] += 1  # the peer's sequence restarted: follow it
+                d = cfg.ipoc_per_cycle
+            self._behind = 0
             step = cfg.ipoc_per_cycle
             if d > step:
                 missing = max(1, round(d / step) - 1)
@@ -998,16 +1026,16 @@ class RsiDriver:
         Returns
         -------
         dict
-            ``packets`` accepted, ``replies`` sent, ``malformed``,
-            ``strangers``, ``ipoc_gaps`` (gap events) and ``ipoc_missing``
-            (cycles missing in them), ``ipoc_backwards`` (old or repeated
-            IPOC, dropped), ``stale`` (queued packets skipped for a newer
-            one), ``unanswered`` (packets the runner never answered),
-            ``late_replies``, ``stop_replies``, ``nonfinite_commands``,
-            ``writes_without_packet``, ``socket_errors``, ``robot_delay``
-            (the last ``Delay`` D, -1 if none), ``consecutive_missed`` and
-            ``max_consecutive_missed``, ``stopped`` (1 once a stop was sent
-            or latched).
+            ``packets`` accepted, ``replies`` sent, ``malformed``, ``strangers``,
+            ``ipoc_gaps`` (gap events) and ``ipoc_missing`` (cycles missing in them),
+            ``ipoc_backwards`` (old or repeated IPOC, dropped), ``ipoc_resyncs`` (the
+            sequence taken up anew after :data:`IPOC_RESYNC_AFTER` such packets in a
+            row), ``stale`` (queued packets skipped for a newer one), ``unanswered``
+            (packets the runner never answered), ``late_replies``, ``stop_replies``,
+            ``nonfinite_commands``, ``writes_without_packet``, ``socket_errors``,
+            ``robot_delay`` (the last ``Delay`` D, -1 if none), ``consecutive_missed``
+            and ``max_consecutive_missed``, ``stopped`` (1 once a stop was sent or
+            latched).
         """
         out = dict(self._c)
         out["robot_delay"] = -1 if self._last_delay is None else int(self._last_delay)
