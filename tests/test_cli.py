@@ -284,3 +284,29 @@ def test_hil_against_a_silent_sensor_stops_with_a_clear_error(tmp_path):
     msg = _flat(result.output)
     assert "RigUnreachableError" in msg and f"{host}:{port}" in msg, result.output
     assert isinstance(result.exception, SystemExit), result.exception  # a clean exit, no traceback
+
+
+def test_the_hil_table_names_what_the_network_sent_that_was_refused(capsys):
+    from spacehil.cli import link_faults, print_realtime_table
+
+    counters = {"rsi_packets": 500, "rsi_malformed": 2, "rsi_strangers": 0, "netft_resyncs": 1,
+                "netft_out_of_order": 3, "rsi_replies": 500}  # fmt: skip
+    assert link_faults(counters) == {"rsi_malformed": 2, "netft_out_of_order": 3,
+                                     "netft_resyncs": 1}  # fmt: skip
+    assert link_faults({"rsi_packets": 9}) == {}
+    stats = {"p50": 10.0, "p99": 20.0, "p999": 30.0, "max": 40.0}
+    summary = {
+        "scenario": {"name": "virtual_wall"},
+        "strategy": "paper",
+        "driver": {"counters": counters},
+        "realtime": {"pacing": "robot", "cycle_s": 0.004, "cycles": 500, "ticks": 2000,
+                     "reply_latency_us": stats, "late_replies": 0, "missed_packets": 0,
+                     "sensor_gaps": 0, "safety_stop": None, "os_message": "ok"},
+    }  # fmt: skip
+    print_realtime_table(summary)
+    out = " ".join(capsys.readouterr().out.split())
+    assert ("dropped or taken up anew from the network: rsi_malformed 2, "
+            "netft_out_of_order 3, netft_resyncs 1") in out  # fmt: skip
+    del summary["driver"]
+    print_realtime_table(summary)
+    assert "from the network" not in capsys.readouterr().out

@@ -6,6 +6,7 @@ timeout and every loop a bound. No timing is asserted.
 
 from __future__ import annotations
 
+import math
 import re
 import socket
 import threading
@@ -215,6 +216,36 @@ def test_stream_sequence_faults_and_conversion(sensor_and_driver):
     assert _wait_for(lambda: drv.poll() and drv.latest_sequence == 6)
     assert drv.read(m, 0.0) and m["wrench"][0] == 0.0
     assert len(drv.ages_s()) == 3
+
+
+def test_a_sensor_that_restarts_its_sequence_is_followed_after_three_records(
+    sensor_and_driver,
+):
+    sensor, drv = sensor_and_driver
+    meas = Measurement()
+    m = meas.arr[0]
+    for seq in range(2, 6):
+        sensor.send(encode_record(seq, seq, 0, (1_000_000,) * 3 + (0,) * 3))
+    assert _wait_for(lambda: drv.poll() >= 4 or drv.latest_sequence == 5)
+    for seq in (1, 2, 3, 4):  # restarted: behind the last one taken (5)
+        sensor.send(encode_record(seq, seq, 0, (2_000_000, 0, 0, 0, 0, 0)))
+    assert _wait_for(lambda: drv.poll() >= 0 and drv.latest_sequence == 4)
+    c = drv.counters()
+    assert c["out_of_order"] == 3 and c["resyncs"] == 1 and c["gaps"] == 0
+    assert drv.read(m, 0.0) and m["wrench"][0] == pytest.approx(2.0)
+
+
+def test_a_calibration_that_would_make_forces_zero_or_infinite_is_refused():
+    for bad in (math.inf, math.nan, 1e-320, 0.0, -1.0):
+        with pytest.raises(ValueError, match="counts_per_force"):
+            NetFtCalibration(counts_per_force=bad)
+    doc = NETFTAPI2_XML if isinstance(NETFTAPI2_XML, str) else NETFTAPI2_XML.decode()
+    hidden = ('<?xml version="1.0" encoding="UTF-16"?><!DOCTYPE n [<!ENTITY c "1">]>'
+              + doc[doc.index("<", 1):]).encode("utf-16")  # fmt: skip
+    with pytest.raises(RigError, match="not UTF-8"):
+        NetFtCalibration.from_xml(hidden)
+    with pytest.raises(RigError, match="DTD or entities"):
+        NetFtCalibration.from_xml('<!DOCTYPE n [<!ENTITY c "1">]>' + doc)
 
 
 def test_bias_and_stop_requests(sensor_and_driver):

@@ -831,7 +831,38 @@ def print_realtime_table(summary: dict) -> None:
         f"late replies {rt['late_replies']}, missed packets {rt['missed_packets']}, "
         f"sensor gaps {rt['sensor_gaps']}{misses}; safe stop: {rt['safety_stop'] or 'none'}"
     )
+    faults = link_faults((summary.get("driver") or {}).get("counters") or {})
+    if faults:
+        console.print(
+            "dropped or taken up anew from the network: "
+            + ", ".join(f"{k} {v}" for k, v in faults.items())
+        )
     console.print(escape(rt["os_message"]))
+
+
+#: The driver counters that count input from the network refused or resynchronised
+LINK_FAULTS = (
+    "rsi_malformed", "rsi_strangers", "rsi_ipoc_backwards", "rsi_ipoc_resyncs",
+    "rsi_socket_errors", "rsi_nonfinite_commands", "netft_short", "netft_strangers",
+    "netft_out_of_order", "netft_duplicates", "netft_resyncs", "netft_status_faults",
+    "netft_stuck", "netft_socket_errors",
+)  # fmt: skip
+
+
+def link_faults(counters: dict) -> dict:
+    """The non-zero counters of :data:`LINK_FAULTS` (a rig driver's ``counters()``).
+
+    Parameters
+    ----------
+    counters : dict
+        ``summary["driver"]["counters"]`` of a ``spacehil hil`` run.
+
+    Returns
+    -------
+    dict
+        Name -> count, in :data:`LINK_FAULTS`' order; empty without any.
+    """
+    return {k: int(counters[k]) for k in LINK_FAULTS if counters.get(k)}
 
 
 def _live_page(sc, mode: str, host: str, port: int):
@@ -913,7 +944,7 @@ def hil(
         typer.Option(
             "--rsi-peer",
             help="the rig: the robot controller's HOST:PORT (port 0: any of its ports); "
-            "packets from others are dropped (default: the first sender)",
+            "packets from others are dropped (default: the first sender of a valid <Rob>)",
             callback=_rig_address,
         ),
     ] = None,

@@ -245,8 +245,8 @@ class NetFtCalibration(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    counts_per_force: float = Field(1e6, gt=0.0)
-    counts_per_torque: float = Field(1e3, gt=0.0)
+    counts_per_force: float = Field(1e6, ge=1e-3, allow_inf_nan=False)
+    counts_per_torque: float = Field(1e3, ge=1e-3, allow_inf_nan=False)
     force_unit: str = "N"
     torque_unit: str = "N-mm"
 
@@ -294,11 +294,17 @@ class NetFtCalibration(BaseModel):
                 data = Path(source).read_bytes()
             except OSError as exc:
                 raise RigError(f"cannot read {where}: {exc}") from None
-        if len(data) > 1 << 20 or b"<!ENTITY" in data:
-            raise RigError(f"{where}: refused (over 1 MiB or declares entities)")
+        if len(data) > 1 << 20:
+            raise RigError(f"{where}: refused (over 1 MiB)")
+        try:  # UTF-8 first: in UTF-16 a byte search would not see a declaration
+            doc = data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise RigError(f"{where}: not UTF-8 text (byte {exc.start})") from None
+        if "<!ENTITY" in doc or "<!DOCTYPE" in doc:
+            raise RigError(f"{where}: refused (declares a DTD or entities)")
         try:
-            root = ET.fromstring(data)
-        except ET.ParseError as exc:
+            root = ET.fromstring(doc)
+        except (ET.ParseError, ValueError, LookupError) as exc:  # LookupError: unknown encoding
             raise RigError(f"{where}: not XML: {exc}") from None
 
         def text(tag):
@@ -385,8 +391,13 @@ class _Sample(NamedTuple):
 
 _COUNTERS = (
     "packets", "short", "strangers", "gaps", "lost", "out_of_order", "duplicates",
-    "status_faults", "socket_errors", "requests", "stuck",
+    "status_faults", "socket_errors", "requests", "stuck", "resyncs",
 )  # fmt: skip
+
+#: Records in a row behind the last one taken, after which the sequence is taken
+#: up anew (``resyncs``): a restarted sensor, or one record far ahead, must not
+#: leave every later record out of order.
+SEQUENCE_RESYNC_AFTER = 3
 
 #: Most datagrams one drain reads (a 7 kHz stream leaves 28 per 4 ms cycle).
 MAX_DRAIN = 4096
@@ -505,6 +516,7 @@ class NetFtDriver:
         self._latest: _Sample | None = None
         self._any = False
         self._last_seq: int | None = None
+        self._behind = 0  # records in a row behind the last one taken
         self._last_status = 0
         self._filled_seq: int | None = None
         self._t_open = time.perf_counter()
@@ -662,10 +674,14 @@ class NetFtDriver:
                 return
             if d >= 1 << 31:
                 c["out_of_order"] += 1
-                return
-            if d > 1:
+                self._behind += 1
+                if self._behind < SEQUENCE_RESYNC_AFTER:
+                    return
+                c["resyncs"] += 1  # the sensor restarted, or one record was far ahead
+            elif d > 1:
                 c["gaps"] += 1
                 c["lost"] += d - 1
+        self._behind = 0
         self._last_seq = rec.rdt_sequence
         self._last_status = rec.status
         if rec.status != 0:
@@ -883,7 +899,9 @@ class NetFtDriver:
             ``packets`` (records of the right size from the sensor),
             ``short`` (wrong size: dropped), ``strangers``, ``gaps`` and
             ``lost`` (records missing in them), ``out_of_order`` and
-            ``duplicates`` (dropped), ``status_faults`` (nonzero status:
+            ``duplicates`` (dropped), ``resyncs`` (the sequence taken up anew
+            after :data:`SEQUENCE_RESYNC_AFTER` records in a row out of
+            order), ``status_faults`` (nonzero status:
             invalid samples), ``stuck`` (repeated counts refused, see
             ``stuck_samples``), ``socket_errors``, ``requests`` sent,
             ``last_status``, ``last_rdt_sequence`` (-1 if none).
