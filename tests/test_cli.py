@@ -310,3 +310,24 @@ def test_the_hil_table_names_what_the_network_sent_that_was_refused(capsys):
     del summary["driver"]
     print_realtime_table(summary)
     assert "from the network" not in capsys.readouterr().out
+
+
+def test_a_driver_error_during_hil_exits_4_with_everything_written(tmp_path, monkeypatch):
+    import spacehil.rt.simdriver as simdriver
+
+    read = simdriver.SimDriver.read
+
+    def failing(self, meas, timeout_s=0.0):
+        if self.n_reads >= 30:
+            raise OSError("link down")
+        return read(self, meas, timeout_s)
+
+    monkeypatch.setattr(simdriver.SimDriver, "read", failing)
+    out = tmp_path / "hil"
+    res = CliRunner().invoke(app, ["hil", str(VW), "--duration", "0.2", "--no-realtime",
+                                   "--lockstep", "--out", str(out)])  # fmt: skip
+    assert res.exit_code == 4, res.output
+    text = " ".join(res.output.split())
+    assert "driver error during the run: OSError: link down (safe stop DRIVER_ERROR)" in text
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["realtime"]["safety_stop_code"] == "DRIVER_ERROR" and summary["ticks"] == 30

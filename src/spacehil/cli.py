@@ -1018,15 +1018,26 @@ def hil(
             sc, driver, duration, out, realtime=realtime, spin_margin_us=spin_margin_us,
             limits=limits, quiet=False, live=page,
         )  # fmt: skip
-    except (ConfigError, ValueError) as exc:
-        err_console.print(f"[red]ConfigError:[/red] {exc}")
-        raise typer.Exit(2) from None
-    except RunFault as exc:
-        err_console.print(f"[red]RunFault:[/red] {exc}")
-        raise typer.Exit(3) from None
-    except RigError as exc:  # the rig could not be opened (nothing was commanded)
-        err_console.print(f"[red]{type(exc).__name__}:[/red] {escape(str(exc))}")
-        raise typer.Exit(3) from None
+    except Exception as exc:  # noqa: BLE001 - sorted below; anything else goes on up
+        failed = getattr(exc, "hil_result", None)
+        if failed is not None:  # the driver failed during the run: stopped, all written
+            print_realtime_table(failed.summary)
+            console.print(f"results written to {failed.out_dir}/")
+            err_console.print(
+                f"[red]driver error during the run:[/red] {type(exc).__name__}: "
+                f"{escape(str(exc))} (safe stop DRIVER_ERROR)"
+            )
+            raise typer.Exit(4) from None
+        if isinstance(exc, ConfigError | ValueError):
+            err_console.print(f"[red]ConfigError:[/red] {exc}")
+            raise typer.Exit(2) from None
+        if isinstance(exc, RunFault):
+            err_console.print(f"[red]RunFault:[/red] {exc}")
+            raise typer.Exit(3) from None
+        if isinstance(exc, RigError):  # the rig could not be opened (nothing was commanded)
+            err_console.print(f"[red]{type(exc).__name__}:[/red] {escape(str(exc))}")
+            raise typer.Exit(3) from None
+        raise
     finally:
         _close_live(page, live_hold)
     print_realtime_table(res.summary)

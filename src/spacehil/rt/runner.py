@@ -479,7 +479,8 @@ def run_hil(
         When the pre-roll cannot render the initial pose.
     Exception
         What the driver raised (after the stop was sent, the log completed and
-        the summary written: ``safety_stop`` says ``DRIVER_ERROR``).
+        the summary written: ``safety_stop`` says ``DRIVER_ERROR``), with the
+        run's :class:`HilResult` as its ``hil_result`` attribute.
     """
     sc = as_scenario(scenario)
     if strategy is not None:
@@ -832,7 +833,16 @@ def run_hil(
         )
     result = HilResult(sc, summary, out, out / LOG_NAME, c_reply[:cyc] - c_recv[:cyc])
     if st_["error"] is not None:
-        raise st_["error"]
+        exc = st_["error"]
+        try:  # what was computed goes with the error: the command line reports it
+            exc.hil_result = result
+        except AttributeError:  # pragma: no cover - an exception without a __dict__
+            pass
+        exc.add_note(
+            f"spacehil: the run was stopped safely (DRIVER_ERROR) at tick {tick}; "
+            f"its log and summary are in {out}/"
+        )
+        raise exc
     return result
 
 
