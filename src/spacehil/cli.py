@@ -986,6 +986,9 @@ def hil(
     (SimDriver) stands in.
     Writes summary.json and the crash-safe log hil_log.arrows; Ctrl-C stops safely.
     With --live, the page at http://127.0.0.1:8050/ shows the run and can stop it.
+    Exits 0 when the run ended (its duration or a safe stop), 2 on a bad option, 3 when
+    the rig cannot be opened or a fault of the motion ended it, 4 when a driver failed
+    during the run (stopped safely first, everything written).
     """
     from .config import load_scenario
     from .hw.errors import RigError
