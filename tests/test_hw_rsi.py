@@ -120,6 +120,10 @@ GOOD = format_rob(1, AXES, (0.0,))
             + GOOD.decode().replace("<IPOC>1</IPOC>", "<IPOC>&n;</IPOC>")
         ).encode("utf-16"),
         GOOD.replace(b"KUKA", "KÜKA".encode()),  # not ASCII
+        GOOD.replace(b"<IPOC>1</IPOC>", b"<IPOC>1_000</IPOC>"),  # Python's int() takes it
+        GOOD.replace(b'A2="-80.250000"', b'A2="-80_250"'),
+        format_rob(1, AXES, (0.0,), delay=0).replace(b'D="0"', b'D="2.5"'),
+        format_rob(1, AXES, (0.0,), delay=0).replace(b'D="0"', b'D="1e300"'),
     ],
 )
 def test_malformed_rob_raises_format_error(data):

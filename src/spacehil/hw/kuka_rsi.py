@@ -350,6 +350,8 @@ def _root(data: bytes, name: str, type_: str | None, max_bytes: int) -> ET.Eleme
 
 
 def _number(text, what: str) -> float:
+    if isinstance(text, str) and "_" in text:  # float("1_0") is 10: not the controller's
+        raise RsiFormatError(f"{what} = {text!r} is not a number")
     try:
         x = float(text)
     except (TypeError, ValueError):
@@ -364,6 +366,8 @@ def _ipoc(root: ET.Element, tag: str) -> int:
     if el is None or el.text is None:
         raise RsiFormatError(f"no <{tag}>")
     try:
+        if "_" in el.text:  # int("1_000") is 1000: not the controller's
+            raise ValueError
         v = int(el.text.strip())
     except ValueError:
         raise RsiFormatError(f"<{tag}>{el.text!r}</{tag}> is not an integer") from None
@@ -425,8 +429,10 @@ def parse_rob(data: bytes, tags: RsiTags | None = None, max_bytes: int = 4096) -
     el = root.find(tags.delay)
     if el is not None:
         d = _number(el.get(tags.delay_attr), f"{tags.delay} {tags.delay_attr}")
-        if d < 0:
-            raise RsiFormatError(f"{tags.delay} {tags.delay_attr} = {d} is negative")
+        if d < 0 or d != int(d) or d > MAX_IPOC:
+            raise RsiFormatError(
+                f"{tags.delay} {tags.delay_attr} = {d:g} is not a count of late packets"
+            )
         delay = int(d)
     return RobPacket(ipoc, axes, ext, cart, delay)
 
