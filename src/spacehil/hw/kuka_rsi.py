@@ -719,7 +719,9 @@ class RsiDriver:
         self._peer = None
         if self._peer_cfg is not None:
             self._peer = resolve(self._peer_cfg)
-        self._sock = udp_socket(self._bind, "KUKA RSI driver")
+        # room for a burst of strangers beside the robot's packets (each read drains up to
+        # MAX_PACKETS_PER_READ of them, counted): 256 KiB, as the Net F/T driver asks
+        self._sock = udp_socket(self._bind, "KUKA RSI driver", rcvbuf=1 << 18)
 
     @property
     def address(self) -> tuple | None:
