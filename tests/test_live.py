@@ -164,7 +164,8 @@ def test_a_browser_that_stops_reading_is_dropped_and_others_are_served(tmp_path,
         stuck.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # a small window
         stuck.settimeout(10.0)
         stuck.connect((host, port))
-        stuck.sendall(b"GET /events HTTP/1.1\r\nHost: x\r\n\r\n")  # then never reads
+        stuck.sendall(f"GET /events HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\r\n".encode())
+        # (then never reads)
         t_conn = time.monotonic()
 
         def clients(bound_s: float, until) -> int:
@@ -208,6 +209,59 @@ def test_a_browser_that_stops_reading_is_dropped_and_others_are_served(tmp_path,
         stuck.close()
         hub.closed.set()
         pusher.join(5.0)
+        httpd.shutdown()
+        httpd.server_close()
+        hub.ring.close()
+        ring.close()
+
+
+def test_only_the_page_itself_can_stop_the_run_and_bad_requests_are_answered(
+    tmp_path, wall_scenario, capfd
+):
+    """Another site's page (a simple cross-origin POST, a DNS-rebinding Host) cannot
+    stop the run or read it; a malformed request gets an answer, not a traceback."""
+    import http.client
+
+    from spacehil.live import server as S
+
+    ring = R.TelemetryRing(tmp_path / "ring", capacity=1024)
+    hub = S.LiveHub(R.TelemetryRing(tmp_path / "ring"), wall_scenario, "hil", truth=False)
+    httpd = S.make_server(hub, "127.0.0.1", 0)
+    host, port = httpd.server_address[:2]
+    threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.1},
+                     daemon=True).start()  # fmt: skip
+    own = f"127.0.0.1:{port}"
+
+    def ask(method, path, headers=None, body=None):
+        c = http.client.HTTPConnection(host, port, timeout=5)
+        try:
+            c.putrequest(method, path, skip_host=True)
+            for k, v in {"Host": own, **(headers or {})}.items():
+                c.putheader(k, v)
+            c.endheaders(body)
+            r = c.getresponse()
+            return r.status, r.read()
+        finally:
+            c.close()
+
+    json_ = {"Content-Type": "application/json"}
+    try:
+        assert ask("GET", "/api/state")[0] == 200
+        assert ask("GET", "/api/state", {"Host": f"evil.example:{port}"})[0] == 403
+        assert ask("POST", "/stop", {"Host": f"evil.example:{port}", **json_}, b"{}")[0] == 403
+        assert ask("POST", "/stop", {"Content-Type": "text/plain"}, b"x")[0] == 403
+        assert ask("POST", "/stop", {"Origin": "http://evil.example", **json_}, b"{}")[0] == 403
+        assert ask("GET", "/stop")[0] == 404
+        assert ask("POST", "/stop", {"Content-Length": "abc", **json_})[0] == 400
+        assert ask("POST", "/stop", {"Content-Length": "99999", **json_})[0] == 413
+        assert not ring.header[R.H_STOP_REQ]  # none of those stopped anything
+        status, body = ask("POST", "/stop", {"Origin": f"http://{own}", **json_}, b"{}")
+        assert status == 200 and json.loads(body)["stop_requested"]
+        assert ring.header[R.H_STOP_REQ] and hub.stop_requests == 1
+        err = capfd.readouterr().err
+        assert "spacehil live: stop requested from 127.0.0.1 (request 1)" in err
+        assert "Traceback" not in err
+    finally:
         httpd.shutdown()
         httpd.server_close()
         hub.ring.close()
@@ -608,7 +662,8 @@ def test_emulate_live_shows_the_emulated_rig_and_its_stop_ends_it(tmp_path):
         st = _get(url + "api/state")["status"]
     assert st["mode"] == "emulate" and st["state"] == "running" and st["samples"] >= 20
     assert st["ticks"] > 0  # the facility's samples, from the emulator's counters
-    req = urllib.request.Request(url + "stop", data=b"", method="POST")
+    req = urllib.request.Request(url + "stop", data=b"{}", method="POST",
+                                 headers={"Content-Type": "application/json"})  # fmt: skip
     with urllib.request.urlopen(req, timeout=5) as r:
         assert json.loads(r.read())["stop_requested"]
     assert run.wait(30) == 0

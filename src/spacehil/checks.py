@@ -14,7 +14,13 @@ from pathlib import Path
 
 from .errors import ConfigError
 
-__all__ = ["file_in_the_way", "cannot_write", "require_positive", "require_whole"]
+__all__ = [
+    "file_in_the_way",
+    "cannot_write",
+    "is_loopback",
+    "require_positive",
+    "require_whole",
+]
 
 
 def file_in_the_way(path: str | Path) -> Path | None:
@@ -45,6 +51,18 @@ def cannot_write(path: str | Path) -> str | None:
     except OSError as exc:
         return f"{p} cannot be written ({exc.strerror or exc})"
     return None
+
+
+def is_loopback(host: str) -> bool:
+    """True for an address of 127.0.0.0/8 or ``::1`` (bracketed or not), and ``localhost``."""
+    import ipaddress
+
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
 
 
 def require_positive(name: str, value) -> float:

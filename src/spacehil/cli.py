@@ -880,8 +880,16 @@ def _live_page(sc, mode: str, host: str, port: int):
     spacehil.live.LiveSession
         Started.
     """
+    from .checks import is_loopback
     from .live import LiveSession
 
+    if not is_loopback(host):
+        print(
+            f"spacehil: warning: the live page on {host} is open to the network, without any "
+            "authentication: anyone who reaches it can read the run and press Stop",
+            file=sys.stderr,
+            flush=True,
+        )
     page = LiveSession(sc, host, port, mode=mode)
     url = page.start()
     print(f"spacehil: live page at {url} (its Stop button stops the test)", file=sys.stderr,

@@ -37,6 +37,16 @@ served meanwhile (a thread each). An error while reading the ring or
 building an update is written to stderr (the first, then at most one line
 every :data:`ERROR_LOG_PERIOD_S`) and the updates go on. The process ends
 on SIGTERM, or when the runner's process is gone.
+
+What another site could do is refused: served on a loopback address, a
+request whose ``Host`` is not a loopback name with the page's port gets 403
+(a DNS-rebinding page cannot read the telemetry), and ``POST /stop`` needs
+``Content-Type: application/json`` and an ``Origin``, if any, of the page's
+own host (another site's page cannot send it without the browser asking
+first, which the server does not answer). A malformed ``Content-Length`` is
+400, a body over 4 KiB 413; a client that hangs up is not an error. Each
+stop request is written to stderr with the address it came from and its
+count.
 """
 
 from __future__ import annotations
@@ -56,6 +66,7 @@ from importlib import resources
 
 import numpy as np
 
+from ..checks import is_loopback
 from . import ring as R
 
 __all__ = [
@@ -82,6 +93,10 @@ CLIENT_QUEUE = 64
 CLIENT_TIMEOUT_S = 5.0
 #: The shortest time between two error lines of the push thread on stderr [s].
 ERROR_LOG_PERIOD_S = 10.0
+#: Host names a page served on a loopback address answers to (with its port).
+LOOPBACK_NAMES = ("127.0.0.1", "localhost", "[::1]")
+#: The largest request body read [bytes].
+MAX_BODY = 4096
 
 _STATIC = {
     "index.html": "text/html; charset=utf-8",
@@ -138,6 +153,7 @@ class LiveHub:
         self._lock = threading.Lock()
         self.messages = 0
         self.errors = 0  # failed polls/broadcasts (logged to stderr, rate-limited)
+        self.stop_requests = 0  # POST /stop accepted (each one written to stderr)
         self.k_last = math.nan
         self.c_last = math.nan
         self.truth_coll: list[dict] | None = None
@@ -447,7 +463,20 @@ class _Handler(BaseHTTPRequestHandler):
     def _json(self, obj, code: int = 200) -> None:
         self._send(code, json.dumps(obj).encode(), "application/json")
 
+    def _host_refused(self) -> bool:
+        """403 unless, on a loopback address, ``Host`` is a loopback name with our port."""
+        bound, port = self.server.server_address[:2]
+        if not is_loopback(bound):
+            return False  # served to a network on purpose (the CLI warns): any name
+        host = (self.headers.get("Host") or "").strip().lower()
+        if host in {f"{n}:{port}" for n in LOOPBACK_NAMES}:
+            return False
+        self._send(403, b"not a loopback host name\n", "text/plain")
+        return True
+
     def do_GET(self):  # noqa: N802 - the base class's name
+        if self._host_refused():
+            return
         path = self.path.split("?", 1)[0]
         if path in ("/", "/index.html"):
             return self._static("index.html")
@@ -464,14 +493,42 @@ class _Handler(BaseHTTPRequestHandler):
         self._send(404, b"not found\n", "text/plain")
 
     def do_POST(self):  # noqa: N802
+        if self._host_refused():
+            return
         path = self.path.split("?", 1)[0]
-        n = int(self.headers.get("Content-Length") or 0)
+        try:
+            n = int(self.headers.get("Content-Length") or 0)
+        except ValueError:
+            n = -1
+        if n < 0:
+            self.close_connection = True
+            return self._send(400, b"Content-Length is not a length\n", "text/plain")
+        if n > MAX_BODY:
+            self.close_connection = True
+            return self._send(413, b"a body of at most 4096 bytes\n", "text/plain")
         if n:
-            self.rfile.read(min(n, 4096))
-        if path == "/stop":
-            self.hub.ring.request_stop()
-            return self._json({"stop_requested": True})
-        self._send(404, b"not found\n", "text/plain")
+            self.rfile.read(n)
+        if path != "/stop":
+            return self._send(404, b"not found\n", "text/plain")
+        origin = self.headers.get("Origin")
+        ctype = (self.headers.get("Content-Type") or "").split(";", 1)[0].strip().lower()
+        if ctype != "application/json" or (
+            origin is not None
+            and origin.split("//", 1)[-1].lower() != self.headers.get("Host", "").lower()
+        ):
+            return self._send(
+                403, b"POST /stop takes application/json from the page's own origin\n",
+                "text/plain",
+            )  # fmt: skip
+        self.hub.ring.request_stop()
+        self.hub.stop_requests += 1
+        print(
+            f"spacehil live: stop requested from {self.client_address[0]} "
+            f"(request {self.hub.stop_requests})",
+            file=sys.stderr,
+            flush=True,
+        )
+        return self._json({"stop_requested": True})
 
     def do_PUT(self):  # noqa: N802
         self._send(405, b"the page can only stop a run (POST /stop)\n", "text/plain")
@@ -509,6 +566,17 @@ class _Handler(BaseHTTPRequestHandler):
             self.close_connection = True
 
 
+class _Server(ThreadingHTTPServer):
+    daemon_threads = True
+
+    def handle_error(self, request, client_address):
+        """A client that hung up is not an error; anything else: one line, not a traceback."""
+        exc = sys.exc_info()[1]
+        if isinstance(exc, ConnectionError | TimeoutError):
+            return
+        print(f"spacehil live: request from {client_address[0]}: {exc!r}", file=sys.stderr)
+
+
 def _parent_alive(pid: int) -> bool:
     if pid <= 0:
         return True
@@ -543,9 +611,7 @@ def make_server(hub: LiveHub, host: str = "127.0.0.1", port: int = 0) -> Threadi
         When the address cannot be bound.
     """
     handler = type("Handler", (_Handler,), {"hub": hub})
-    httpd = ThreadingHTTPServer((host, port), handler)
-    httpd.daemon_threads = True
-    return httpd
+    return _Server((host, port), handler)
 
 
 def _leave_realtime_policy() -> None:

@@ -162,7 +162,8 @@
 
   $("stop").addEventListener("click", () => {
     $("stop").disabled = true;
-    fetch("/stop", { method: "POST" }).then((r) => r.json()).then(() => {
+    fetch("/stop", { method: "POST", headers: { "Content-Type": "application/json" }, body: "{}" })
+      .then((r) => r.json()).then(() => {
       live.stopSent = true;
     }).catch(() => { $("stop").disabled = false; });
   });
