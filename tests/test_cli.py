@@ -331,3 +331,24 @@ def test_a_driver_error_during_hil_exits_4_with_everything_written(tmp_path, mon
     assert "driver error during the run: OSError: link down (safe stop DRIVER_ERROR)" in text
     summary = json.loads((out / "summary.json").read_text())
     assert summary["realtime"]["safety_stop_code"] == "DRIVER_ERROR" and summary["ticks"] == 30
+
+
+@pytest.mark.parametrize("host, warned", [("0.0.0.0", True), ("10.0.0.5", True),
+                                          ("127.0.0.1", False), ("localhost", False),
+                                          ("::1", False)])  # fmt: skip
+def test_a_live_page_open_to_the_network_is_warned_of(host, warned, monkeypatch, capsys):
+    """No socket: the page's session is a stand-in that says where it would be."""
+    import spacehil.cli as cli
+    import spacehil.live
+
+    class Page:
+        def __init__(self, sc, host, port, mode):
+            self.host = host
+
+        def start(self):
+            return f"http://{self.host}:8050/"
+
+    monkeypatch.setattr(spacehil.live, "LiveSession", Page)
+    cli._live_page(spacehil.load_scenario(VW), "hil", host, 8050)
+    err = " ".join(capsys.readouterr().err.split())
+    assert ("open to the network, without any authentication" in err) is warned, err
