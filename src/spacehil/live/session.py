@@ -121,7 +121,9 @@ class LiveSession:
         self.ring = R.TelemetryRing.create(self.capacity)
         self.ring.header[R.H_RUNNER_PID] = os.getpid()
         self._scenario_file = self.ring.path.with_name(self.ring.path.name + ".json")
-        self._scenario_file.write_text(self.scenario.model_dump_json())
+        fd = os.open(self._scenario_file, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w", encoding="utf-8") as f:  # the ring's own mode: the user's
+            f.write(self.scenario.model_dump_json())
         cmd = [
             sys.executable, "-m", "spacehil.live.server", "--ring", str(self.ring.path),
             "--scenario", str(self._scenario_file), "--host", self.host, "--port",
