@@ -301,6 +301,7 @@ SUBSET = [
     ("sensor_nan", 3, "paper"),  # emulator: a long invalid stretch is a stale sensor
     ("robot_packet_loss", 2, "none"),  # emulator: a short loss is ridden through
     ("sensor_spike", 2, "paper"),  # emulator: below the force limit, not refused
+    ("robot_frozen_ipoc", 3, "none"),  # emulator: a frozen controller is a safe stop
 ]
 
 

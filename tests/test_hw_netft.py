@@ -235,6 +235,17 @@ def test_a_sensor_that_restarts_its_sequence_is_followed_after_three_records(
     assert drv.read(m, 0.0) and m["wrench"][0] == pytest.approx(2.0)
 
 
+def test_old_records_that_do_not_count_up_are_never_a_new_sequence(sensor_and_driver):
+    sensor, drv = sensor_and_driver
+    for seq in range(2, 6):
+        sensor.send(encode_record(seq, seq, 0, (0,) * 6))
+    assert _wait_for(lambda: drv.poll() >= 0 and drv.latest_sequence == 5)
+    for seq in (3, 2, 4, 1, 3, 2):  # behind, but not counting up three in a row
+        sensor.send(encode_record(seq, seq, 0, (0,) * 6))
+    assert _wait_for(lambda: drv.poll() >= 0 and drv.counters()["out_of_order"] == 6)
+    assert drv.counters()["resyncs"] == 0 and drv.latest_sequence == 5
+
+
 def test_a_calibration_that_would_make_forces_zero_or_infinite_is_refused():
     for bad in (math.inf, math.nan, 1e-320, 0.0, -1.0):
         with pytest.raises(ValueError, match="counts_per_force"):

@@ -306,6 +306,28 @@ def test_one_packet_far_ahead_does_not_lock_the_link(link):
     assert cnt["ipoc_backwards"] == 3 and cnt["ipoc_resyncs"] == 1
 
 
+def test_a_frozen_ipoc_is_never_taken_up_as_a_new_sequence(link):
+    """A stalled controller repeats its IPOC: dropped every time, so the robot's data age
+    into the monitor's safe stop, never a resync."""
+    drv, robot = link()
+    _, m, _, c = _records()
+    robot.rob(1000)
+    assert drv.read(m, 0.5)
+    c["q"][:] = m["q"]
+    drv.write(c)
+    robot.answer()
+    for _ in range(8):
+        robot.rob(1000)
+        assert not drv.read(m, 0.2)
+    robot.rob(996)  # and old ones that do not count up: no new sequence either
+    robot.rob(992)
+    robot.rob(988)
+    for _ in range(3):
+        assert not drv.read(m, 0.2)
+    cnt = drv.counters()
+    assert cnt["ipoc_resyncs"] == 0 and cnt["ipoc_backwards"] == 11 and cnt["packets"] == 1
+
+
 def test_configured_peer_only(link):
     other = FakeRobot(("127.0.0.1", 9))
     try:

@@ -207,7 +207,7 @@ def fidelity_line(fid: dict) -> str:
     """
     return (
         f"fidelity over the first {fid['n_expected']} collisions of the truth "
-        f"(N = {fid['n_collisions']}; {fid['n_compared']} rendered{_run_on_note(fid)}): "
+        f"(N = {fid['n_collisions']}; {fid['n_compared']} of them rendered{_run_on_note(fid)}): "
         f"max |ΔCoV| {_fmt(fid.get('max_abs_cov_error'), '.4f')}, "
         f"max |ΔF_peak|/F {_scaled(fid.get('max_abs_peak_force_rel_error'), 100, '.2f')} %, "
         f"max |Δt_c| {_scaled(fid.get('max_abs_duration_error_s'), 1e3, '.2f')} ms, "
@@ -829,7 +829,7 @@ def print_realtime_table(summary: dict) -> None:
     misses = f"; deadline misses {rt['deadline_misses']}" if "deadline_misses" in rt else ""
     console.print(
         f"late replies {rt['late_replies']}, missed packets {rt['missed_packets']}, "
-        f"sensor gaps {rt['sensor_gaps']}{misses}; safe stop: {rt['safety_stop'] or 'none'}"
+        f"sensor gaps {rt['sensor_gaps']}{misses}; stop: {rt['safety_stop'] or 'none'}"
     )
     faults = link_faults((summary.get("driver") or {}).get("counters") or {})
     if faults:

@@ -394,9 +394,9 @@ _COUNTERS = (
     "status_faults", "socket_errors", "requests", "stuck", "resyncs",
 )  # fmt: skip
 
-#: Records in a row behind the last one taken, after which the sequence is taken
-#: up anew (``resyncs``): a restarted sensor, or one record far ahead, must not
-#: leave every later record out of order.
+#: Records in a row behind the last one taken, each ahead of the one before it,
+#: after which the sequence is taken up anew (``resyncs``): a restarted sensor, or
+#: one record far ahead, must not leave every later record out of order.
 SEQUENCE_RESYNC_AFTER = 3
 
 #: Most datagrams one drain reads (a 7 kHz stream leaves 28 per 4 ms cycle).
@@ -516,7 +516,8 @@ class NetFtDriver:
         self._latest: _Sample | None = None
         self._any = False
         self._last_seq: int | None = None
-        self._behind = 0  # records in a row behind the last one taken
+        self._behind = 0  # records in a row behind the last one taken, counting up
+        self._behind_seq = 0  # the last of them
         self._last_status = 0
         self._filled_seq: int | None = None
         self._t_open = time.perf_counter()
@@ -674,7 +675,12 @@ class NetFtDriver:
                 return
             if d >= 1 << 31:
                 c["out_of_order"] += 1
-                self._behind += 1
+                # a new sequence only if these count up among themselves
+                ahead = self._behind == 0 or (
+                    0 < (rec.rdt_sequence - self._behind_seq) & 0xFFFFFFFF < 1 << 31
+                )
+                self._behind = self._behind + 1 if ahead else 1
+                self._behind_seq = rec.rdt_sequence
                 if self._behind < SEQUENCE_RESYNC_AFTER:
                     return
                 c["resyncs"] += 1  # the sensor restarted, or one record was far ahead

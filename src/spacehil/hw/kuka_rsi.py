@@ -74,8 +74,10 @@ XML, with DTD/entity declarations (refused outright), a wrong root or
 configured one, or the first sender of a valid ``<Rob>`` if none is
 configured) is counted (``strangers``) and dropped. An IPOC that is not
 ahead of the last one is dropped (``ipoc_backwards``), and after three in a
-row the driver takes up the new sequence (``ipoc_resyncs``), so neither a
-restarted controller nor one bogus packet far ahead locks the link. Parsing uses
+row that go back and count up again the driver takes up the new sequence
+(``ipoc_resyncs``), so neither a restarted controller nor one bogus packet
+far ahead locks the link; a repeated (frozen) IPOC never does, and ages
+into a safe stop. Parsing uses
 the standard library's ElementTree on a packet of at most
 ``max_packet_bytes``.
 
@@ -323,9 +325,11 @@ class SenPacket:
 #: millisecond count); a larger one is malformed, not a time stamp.
 MAX_IPOC = 2**53
 
-#: Packets of the peer in a row whose IPOC is not ahead of the last one accepted,
-#: after which the driver takes the next as the new sequence (``ipoc_resyncs``): a
-#: controller restarted, or one bogus packet far ahead, must not lock the link.
+#: Packets of the peer in a row whose IPOC is behind the last one accepted but each
+#: ahead of the one before it (a new sequence), after which the driver takes it up
+#: (``ipoc_resyncs``): a controller restarted, or one bogus packet far ahead, must not
+#: lock the link. A repeated IPOC (a frozen controller) never counts: it ages into a
+#: safe stop.
 IPOC_RESYNC_AFTER = 3
 
 
@@ -696,7 +700,8 @@ class RsiDriver:
         self._last: RobPacket | None = None
         self._last_t: float | None = None
         self._last_ipoc: int | None = None
-        self._behind = 0  # packets in a row not ahead of the last accepted IPOC
+        self._behind = 0  # packets in a row behind the last accepted IPOC, each ahead of the
+        self._behind_ipoc = 0  # one before it (the last of them): a new sequence
         self._last_delay: int | None = None
         self._late_prev = 0
         self._unanswered_prev = 0
@@ -857,7 +862,11 @@ class RsiDriver:
             d = pkt.ipoc - self._last_ipoc
             if d <= 0:
                 c["ipoc_backwards"] += 1
-                self._behind += 1
+                # a new sequence: packets behind the last one taken, each ahead of the one
+                # before it; a frozen IPOC (d == 0, a stalled controller) never is one
+                ahead = self._behind == 0 or pkt.ipoc > self._behind_ipoc
+                self._behind = self._behind + 1 if d < 0 and ahead else int(d < 0)
+                self._behind_ipoc = pkt.ipoc
                 if self._behind < IPOC_RESYNC_AFTER:
                     return None
                 c["ipoc_resyncs"] += 1  # the peer's sequence restarted: follow it
