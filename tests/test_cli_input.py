@@ -14,6 +14,8 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+import spacehil
+import spacehil.errors
 from spacehil.cli import app
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -83,6 +85,17 @@ def test_an_output_folder_that_is_a_file_is_refused_for_every_command(tmp_path):
             assert res.exit_code == 2, f"{argv[0]}: exit {res.exit_code}: {res.output}"
             assert f"'--out': {out} {why}" in _flat(res.output), res.output
     assert afile.read_text() == "kept\n"
+
+
+def test_an_output_folder_through_a_link_to_nothing_is_refused(tmp_path):
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
+    for out in (tmp_path / "dangling", tmp_path / "dangling" / "run"):
+        for argv in (["run", VW], ["hil", VW]):
+            res = _invoke([*argv, "--out", str(out)])
+            assert res.exit_code == 2, f"{argv[0]}: exit {res.exit_code}: {res.output}"
+            assert "a link to nothing, not a folder" in _flat(res.output), res.output
+    with pytest.raises(spacehil.errors.ConfigError, match="a link to nothing"):
+        spacehil.run(VW, duration_s=0.01, truth=False).save(tmp_path / "dangling" / "x")
 
 
 @pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc")

@@ -224,26 +224,28 @@ def test_a_sensor_that_restarts_its_sequence_is_followed_after_three_records(
     sensor, drv = sensor_and_driver
     meas = Measurement()
     m = meas.arr[0]
-    for seq in range(2, 6):
+    for seq in range(5000, 5004):
         sensor.send(encode_record(seq, seq, 0, (1_000_000,) * 3 + (0,) * 3))
-    assert _wait_for(lambda: drv.poll() >= 4 or drv.latest_sequence == 5)
-    for seq in (1, 2, 3, 4):  # restarted: behind the last one taken (5)
+    assert _wait_for(lambda: drv.poll() >= 0 and drv.latest_sequence == 5003)
+    for seq in (1, 2, 3, 4):  # restarted: far behind the last one taken (5003)
         sensor.send(encode_record(seq, seq, 0, (2_000_000, 0, 0, 0, 0, 0)))
     assert _wait_for(lambda: drv.poll() >= 0 and drv.latest_sequence == 4)
     c = drv.counters()
-    assert c["out_of_order"] == 3 and c["resyncs"] == 1 and c["gaps"] == 0
+    assert c["out_of_order"] == 2 and c["resyncs"] == 1  # the third is taken
+    assert c["gaps"] == 1  # 1 -> 5000 only: none at the restart
     assert drv.read(m, 0.0) and m["wrench"][0] == pytest.approx(2.0)
 
 
 def test_old_records_that_do_not_count_up_are_never_a_new_sequence(sensor_and_driver):
     sensor, drv = sensor_and_driver
-    for seq in range(2, 6):
+    for seq in range(5000, 5004):
         sensor.send(encode_record(seq, seq, 0, (0,) * 6))
-    assert _wait_for(lambda: drv.poll() >= 0 and drv.latest_sequence == 5)
-    for seq in (3, 2, 4, 1, 3, 2):  # behind, but not counting up three in a row
+    assert _wait_for(lambda: drv.poll() >= 0 and drv.latest_sequence == 5003)
+    # far behind but not counting up three in a row; then near behind, counting up
+    for seq in (3, 2, 4, 1, 3, 2, 4990, 4991, 4992, 4993):
         sensor.send(encode_record(seq, seq, 0, (0,) * 6))
-    assert _wait_for(lambda: drv.poll() >= 0 and drv.counters()["out_of_order"] == 6)
-    assert drv.counters()["resyncs"] == 0 and drv.latest_sequence == 5
+    assert _wait_for(lambda: drv.poll() >= 0 and drv.counters()["out_of_order"] == 10)
+    assert drv.counters()["resyncs"] == 0 and drv.latest_sequence == 5003
 
 
 def test_a_calibration_that_would_make_forces_zero_or_infinite_is_refused():
@@ -257,6 +259,12 @@ def test_a_calibration_that_would_make_forces_zero_or_infinite_is_refused():
         NetFtCalibration.from_xml(hidden)
     with pytest.raises(RigError, match="DTD or entities"):
         NetFtCalibration.from_xml('<!DOCTYPE n [<!ENTITY c "1">]>' + doc)
+    # a sensor's file in Latin-1, as it declares, with a non-ASCII name: read
+    body = doc[doc.index("<", 1) :].replace("<cfgcpf>", "<name>Kraftsensor µ</name><cfgcpf>", 1)
+    latin = ('<?xml version="1.0" encoding="ISO-8859-1"?>' + body).encode("latin-1")
+    assert NetFtCalibration.from_xml(latin) == NetFtCalibration.from_xml(NETFTAPI2_XML)
+    with pytest.raises(RigError, match="encoding 'UTF-16' not taken"):
+        NetFtCalibration.from_xml(b'<?xml version="1.0" encoding="UTF-16"?>' + body.encode())
 
 
 def test_bias_and_stop_requests(sensor_and_driver):

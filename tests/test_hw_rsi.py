@@ -303,29 +303,27 @@ def test_one_packet_far_ahead_does_not_lock_the_link(link):
             answered.append(robot.answer().ipoc)
     assert answered == [1000, 1004, 10**12, 1016, 1020, 1024]
     cnt = drv.counters()
-    assert cnt["ipoc_backwards"] == 3 and cnt["ipoc_resyncs"] == 1
+    assert cnt["ipoc_backwards"] == 2 and cnt["ipoc_resyncs"] == 1  # the third is taken
+    assert drv.tick_of(1024) - drv.tick_of(1016) == 8  # the ticks go on from the last
 
 
-def test_a_frozen_ipoc_is_never_taken_up_as_a_new_sequence(link):
-    """A stalled controller repeats its IPOC: dropped every time, so the robot's data age
-    into the monitor's safe stop, never a resync."""
+def test_a_frozen_ipoc_or_a_replay_is_never_taken_up_as_a_new_sequence(link):
+    """A stalled controller repeats its IPOC, a late burst replays old ones: dropped every
+    time (each read on its own), so the robot's data age into the monitor's safe stop."""
     drv, robot = link()
     _, m, _, c = _records()
-    robot.rob(1000)
-    assert drv.read(m, 0.5)
-    c["q"][:] = m["q"]
-    drv.write(c)
-    robot.answer()
-    for _ in range(8):
-        robot.rob(1000)
-        assert not drv.read(m, 0.2)
-    robot.rob(996)  # and old ones that do not count up: no new sequence either
-    robot.rob(992)
-    robot.rob(988)
-    for _ in range(3):
-        assert not drv.read(m, 0.2)
+    for ipoc in (1000, 1004, 1008, 1012):
+        robot.rob(ipoc)
+        assert drv.read(m, 0.5)
+        c["q"][:] = m["q"]
+        drv.write(c)
+        robot.answer()
+    # frozen; old ones counting up (a replay); far back but not counting up three in a row
+    for ipoc in [1012] * 8 + [996, 1000, 1004, 1008] + [100, 96, 92, 100, 96]:
+        robot.rob(ipoc)
+        assert not drv.read(m, 0.2), ipoc
     cnt = drv.counters()
-    assert cnt["ipoc_resyncs"] == 0 and cnt["ipoc_backwards"] == 11 and cnt["packets"] == 1
+    assert cnt["ipoc_resyncs"] == 0 and cnt["ipoc_backwards"] == 17 and cnt["packets"] == 4
 
 
 def test_configured_peer_only(link):

@@ -248,6 +248,9 @@ def test_only_the_page_itself_can_stop_the_run_and_bad_requests_are_answered(
     try:
         assert ask("GET", "/api/state")[0] == 200
         assert ask("GET", "/api/state", {"Host": f"evil.example:{port}"})[0] == 403
+        assert ask("GET", "/api/state", {"Host": f"rig-pc:{port}"})[0] == 403
+        httpd.given_host = "rig-pc"  # as if served with --host rig-pc (a loopback name)
+        assert ask("GET", "/api/state", {"Host": f"rig-pc:{port}"})[0] == 200
         assert ask("POST", "/stop", {"Host": f"evil.example:{port}", **json_}, b"{}")[0] == 403
         assert ask("POST", "/stop", {"Content-Type": "text/plain"}, b"x")[0] == 403
         assert ask("POST", "/stop", {"Origin": "http://evil.example", **json_}, b"{}")[0] == 403

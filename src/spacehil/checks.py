@@ -16,6 +16,7 @@ from .errors import ConfigError
 
 __all__ = [
     "file_in_the_way",
+    "what_is_in_the_way",
     "cannot_write",
     "is_loopback",
     "require_positive",
@@ -27,12 +28,20 @@ def file_in_the_way(path: str | Path) -> Path | None:
     """The file that stops ``path`` from being (or lying in) a folder, or None.
 
     ``path`` itself when it is a file, else the nearest of its parents that
-    exists when that one is a file; None when the folder can be there.
+    exists when that one is a file (or a symbolic link to nothing); None when
+    the folder can be there.
     """
     p = Path(path)
-    while not p.exists() and p != p.parent:
+    while not os.path.lexists(p) and p != p.parent:
         p = p.parent
-    return p if p.exists() and not p.is_dir() else None
+    if p.is_symlink() and not p.exists():  # a link to nothing (or a loop): no folder there
+        return p
+    return p if os.path.lexists(p) and not p.is_dir() else None
+
+
+def what_is_in_the_way(p: Path) -> str:
+    """``"a file"`` or ``"a link to nothing"``: what :func:`file_in_the_way` found."""
+    return "a link to nothing" if p.is_symlink() and not p.exists() else "a file"
 
 
 def cannot_write(path: str | Path) -> str | None:
@@ -44,7 +53,7 @@ def cannot_write(path: str | Path) -> str | None:
     exists, and removed at once. Call :func:`file_in_the_way` first.
     """
     p = Path(path)
-    while not p.exists() and p != p.parent:
+    while not os.path.lexists(p) and p != p.parent:
         p = p.parent
     try:
         os.rmdir(tempfile.mkdtemp(prefix=".spacehil-", dir=p))

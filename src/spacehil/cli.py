@@ -85,13 +85,14 @@ def _host(value: str) -> str:
 def _out_dir(value: Path | None) -> Path | None:
     """An output folder: it, or the nearest of its parents that exists, is a
     folder that can be written (checked before the run, whose results it is to hold)."""
-    from .checks import cannot_write, file_in_the_way
+    from .checks import cannot_write, file_in_the_way, what_is_in_the_way
 
     if value is None:
         return value
     p = file_in_the_way(value)
     if p is not None:
-        where = "is a file" if p == value else f"is inside {p}, a file"
+        what = what_is_in_the_way(p)
+        where = f"is {what}" if p == value else f"is inside {p}, {what}"
         raise typer.BadParameter(f"{value} {where}, not a folder")
     why = cannot_write(value)
     if why is not None:
@@ -883,7 +884,13 @@ def _live_page(sc, mode: str, host: str, port: int):
     from .checks import is_loopback
     from .live import LiveSession
 
-    if not is_loopback(host):
+    try:  # a name (the machine's own, say) is judged by the address it stands for
+        import socket
+
+        address = socket.gethostbyname(host) if not is_loopback(host) else host
+    except OSError:
+        address = host
+    if not is_loopback(address):
         print(
             f"spacehil: warning: the live page on {host} is open to the network, without any "
             "authentication: anyone who reaches it can read the run and press Stop",

@@ -23,7 +23,7 @@ import numpy as np
 
 from . import __version__
 from ._buffers import take_buffer
-from .checks import file_in_the_way
+from .checks import file_in_the_way, what_is_in_the_way
 from .config import Scenario
 from .errors import ConfigError
 from .logcols import column_names, n_columns
@@ -313,6 +313,6 @@ def make_sink(
             raise ConfigError(f"log: {p} is a folder; a Parquet file's path is needed")
         blocker = file_in_the_way(p.parent)
         if blocker is not None:
-            raise ConfigError(f"log: {p} lies inside {blocker}, a file")
+            raise ConfigError(f"log: {p} lies inside {blocker}, {what_is_in_the_way(blocker)}")
         return ParquetSink(p, scenario, n_ticks, chunk_ticks)
     raise ConfigError(f"log must be 'memory', 'none' or a Parquet path, got {log!r}")

@@ -37,7 +37,7 @@ import numpy as np
 
 from . import __version__
 from ._compile import start_side_compile
-from .checks import file_in_the_way
+from .checks import file_in_the_way, what_is_in_the_way
 from .compensation import get_strategy
 from .config import Scenario, as_scenario
 from .errors import ConfigError, RunFault
@@ -118,7 +118,8 @@ class RunResult:
             raise ConfigError(f"out_dir: expected a folder's path, got {out_dir!r}")
         p = file_in_the_way(out_dir)
         if p is not None:
-            where = "is a file" if p == Path(out_dir) else f"lies inside {p}, a file"
+            what = what_is_in_the_way(p)
+            where = f"is {what}" if p == Path(out_dir) else f"lies inside {p}, {what}"
             raise ConfigError(f"out_dir: {out_dir} {where}, not a folder")
         return save_result(self, out_dir, plots=plots)
 

@@ -38,7 +38,9 @@ rig's mounting makes the sensor read the opposite of the model's convention
 
 from __future__ import annotations
 
+import codecs
 import math
+import re
 import select
 import socket
 import struct
@@ -296,10 +298,18 @@ class NetFtCalibration(BaseModel):
                 raise RigError(f"cannot read {where}: {exc}") from None
         if len(data) > 1 << 20:
             raise RigError(f"{where}: refused (over 1 MiB)")
-        try:  # UTF-8 first: in UTF-16 a byte search would not see a declaration
-            doc = data.decode("utf-8")
+        # decoded as it declares (UTF-8 if it does not): a byte search would not see a
+        # declaration in UTF-16; only the ASCII-compatible encodings are taken
+        m = re.match(rb"""\s*<\?xml[^>]*?encoding\s*=\s*["']([A-Za-z0-9._-]+)["']""", data)
+        encoding = m.group(1).decode() if m else "UTF-8"
+        try:
+            if codecs.lookup(encoding).name not in ("utf-8", "ascii", "iso8859-1", "cp1252"):
+                raise LookupError(encoding)
+            doc = data.decode(encoding)
+        except LookupError:
+            raise RigError(f"{where}: encoding {encoding!r} not taken (UTF-8 or Latin-1)") from None
         except UnicodeDecodeError as exc:
-            raise RigError(f"{where}: not UTF-8 text (byte {exc.start})") from None
+            raise RigError(f"{where}: not {encoding} text (byte {exc.start})") from None
         if "<!ENTITY" in doc or "<!DOCTYPE" in doc:
             raise RigError(f"{where}: refused (declares a DTD or entities)")
         try:
@@ -394,10 +404,14 @@ _COUNTERS = (
     "status_faults", "socket_errors", "requests", "stuck", "resyncs",
 )  # fmt: skip
 
-#: Records in a row behind the last one taken, each ahead of the one before it,
-#: after which the sequence is taken up anew (``resyncs``): a restarted sensor, or
-#: one record far ahead, must not leave every later record out of order.
+#: Records in a row more than :data:`SEQUENCE_RESYNC_BEHIND` behind the last one
+#: taken, each ahead of the one before it, after which the sequence is taken up
+#: anew (``resyncs``): a restarted sensor, or one record far ahead, must not leave
+#: every later record out of order; a reordered record never counts.
 SEQUENCE_RESYNC_AFTER = 3
+#: How far behind the last record taken a record must be to count toward a resync
+#: (0.15 s of records at the Net F/T's 7 kHz).
+SEQUENCE_RESYNC_BEHIND = 1024
 
 #: Most datagrams one drain reads (a 7 kHz stream leaves 28 per 4 ms cycle).
 MAX_DRAIN = 4096
@@ -674,14 +688,15 @@ class NetFtDriver:
                 c["duplicates"] += 1
                 return
             if d >= 1 << 31:
-                c["out_of_order"] += 1
-                # a new sequence only if these count up among themselves
+                # a new sequence only far behind (not a reordered record) and counting up
+                far = (1 << 32) - d > SEQUENCE_RESYNC_BEHIND
                 ahead = self._behind == 0 or (
                     0 < (rec.rdt_sequence - self._behind_seq) & 0xFFFFFFFF < 1 << 31
                 )
-                self._behind = self._behind + 1 if ahead else 1
+                self._behind = (self._behind + 1 if ahead else 1) if far else 0
                 self._behind_seq = rec.rdt_sequence
                 if self._behind < SEQUENCE_RESYNC_AFTER:
+                    c["out_of_order"] += 1
                     return
                 c["resyncs"] += 1  # the sensor restarted, or one record was far ahead
             elif d > 1:
@@ -906,7 +921,8 @@ class NetFtDriver:
             ``short`` (wrong size: dropped), ``strangers``, ``gaps`` and
             ``lost`` (records missing in them), ``out_of_order`` and
             ``duplicates`` (dropped), ``resyncs`` (the sequence taken up anew
-            after :data:`SEQUENCE_RESYNC_AFTER` records in a row out of
+            after :data:`SEQUENCE_RESYNC_AFTER` records in a row far behind
+            and counting up; the last of them is taken, not counted out of
             order), ``status_faults`` (nonzero status:
             invalid samples), ``stuck`` (repeated counts refused, see
             ``stuck_samples``), ``socket_errors``, ``requests`` sent,

@@ -74,10 +74,10 @@ XML, with DTD/entity declarations (refused outright), a wrong root or
 configured one, or the first sender of a valid ``<Rob>`` if none is
 configured) is counted (``strangers``) and dropped. An IPOC that is not
 ahead of the last one is dropped (``ipoc_backwards``), and after three in a
-row that go back and count up again the driver takes up the new sequence
-(``ipoc_resyncs``), so neither a restarted controller nor one bogus packet
-far ahead locks the link; a repeated (frozen) IPOC never does, and ages
-into a safe stop. Parsing uses
+row further back than the RSI Timeout reaches, counting up again, the
+driver takes up the new sequence (``ipoc_resyncs``), so neither a restarted
+controller nor one bogus packet far ahead locks the link; a repeated
+(frozen) IPOC never does, and ages into a safe stop. Parsing uses
 the standard library's ElementTree on a packet of at most
 ``max_packet_bytes``.
 
@@ -325,11 +325,12 @@ class SenPacket:
 #: millisecond count); a larger one is malformed, not a time stamp.
 MAX_IPOC = 2**53
 
-#: Packets of the peer in a row whose IPOC is behind the last one accepted but each
-#: ahead of the one before it (a new sequence), after which the driver takes it up
-#: (``ipoc_resyncs``): a controller restarted, or one bogus packet far ahead, must not
-#: lock the link. A repeated IPOC (a frozen controller) never counts: it ages into a
-#: safe stop.
+#: Packets of the peer in a row whose IPOC is behind the last one accepted by more
+#: than the RSI Timeout's cycles, each ahead of the one before it (a new sequence),
+#: after which the driver takes it up (``ipoc_resyncs``): a controller restarted, or
+#: one bogus packet far ahead, must not lock the link. A repeated IPOC (a frozen
+#: controller) or a late, reordered or replayed packet never counts; the first ages
+#: into a safe stop.
 IPOC_RESYNC_AFTER = 3
 
 
@@ -861,15 +862,19 @@ class RsiDriver:
         if self._last_ipoc is not None:
             d = pkt.ipoc - self._last_ipoc
             if d <= 0:
-                c["ipoc_backwards"] += 1
-                # a new sequence: packets behind the last one taken, each ahead of the one
-                # before it; a frozen IPOC (d == 0, a stalled controller) never is one
+                # a new sequence: packets further behind the last one taken than RSI's own
+                # Timeout reaches, each ahead of the one before it. A frozen IPOC (d == 0,
+                # a stalled controller), a late, reordered or replayed packet never is one
+                far = -d > cfg.timeout_cycles * cfg.ipoc_per_cycle
                 ahead = self._behind == 0 or pkt.ipoc > self._behind_ipoc
-                self._behind = self._behind + 1 if d < 0 and ahead else int(d < 0)
+                self._behind = (self._behind + 1 if ahead else 1) if far else 0
                 self._behind_ipoc = pkt.ipoc
                 if self._behind < IPOC_RESYNC_AFTER:
+                    c["ipoc_backwards"] += 1
                     return None
                 c["ipoc_resyncs"] += 1  # the peer's sequence restarted: follow it
+                # the ticks go on from the last packet's (tick_of)
+                self._ipoc0 += pkt.ipoc - self._last_ipoc - cfg.ipoc_per_cycle
                 d = cfg.ipoc_per_cycle
             self._behind = 0
             step = cfg.ipoc_per_cycle

@@ -40,7 +40,8 @@ on SIGTERM, or when the runner's process is gone.
 
 What another site could do is refused: served on a loopback address, a
 request whose ``Host`` is not a loopback name with the page's port gets 403
-(a DNS-rebinding page cannot read the telemetry), and ``POST /stop`` needs
+(or the address or name it was given; a DNS-rebinding page cannot read the
+telemetry), and ``POST /stop`` needs
 ``Content-Type: application/json`` and an ``Origin``, if any, of the page's
 own host (another site's page cannot send it without the browser asking
 first, which the server does not answer). A malformed ``Content-Length`` is
@@ -469,7 +470,8 @@ class _Handler(BaseHTTPRequestHandler):
         if not is_loopback(bound):
             return False  # served to a network on purpose (the CLI warns): any name
         host = (self.headers.get("Host") or "").strip().lower()
-        if host in {f"{n}:{port}" for n in LOOPBACK_NAMES}:
+        names = {*LOOPBACK_NAMES, bound, self.server.given_host.lower()}
+        if host in {f"{n}:{port}" for n in names}:
             return False
         self._send(403, b"not a loopback host name\n", "text/plain")
         return True
@@ -568,6 +570,7 @@ class _Handler(BaseHTTPRequestHandler):
 
 class _Server(ThreadingHTTPServer):
     daemon_threads = True
+    given_host = "127.0.0.1"  #: the name the page was asked to serve on (``--host``)
 
     def handle_error(self, request, client_address):
         """A client that hung up is not an error; anything else: one line, not a traceback."""
@@ -611,7 +614,9 @@ def make_server(hub: LiveHub, host: str = "127.0.0.1", port: int = 0) -> Threadi
         When the address cannot be bound.
     """
     handler = type("Handler", (_Handler,), {"hub": hub})
-    return _Server((host, port), handler)
+    httpd = _Server((host, port), handler)
+    httpd.given_host = host
+    return httpd
 
 
 def _leave_realtime_policy() -> None:
