@@ -582,3 +582,20 @@ def test_readme_sensor_lag_table_is_the_measured_file(monkeypatch):
     words = " ".join(readme.split())
     assert f"`hifi` and `tdpn2port` {100 * min(hifi):.0f}-{100 * max(hifi):.0f} %" in words
     assert f"a wrong estimate there costs {100 * min(hifi):.0f}-{100 * max(hifi):.0f} %" in words
+
+
+def test_a_misaligned_replica_shifts_the_identified_damping_by_k_times_the_misalignment():
+    """The README's reason for the table above: force and kinematics misaligned by
+    ``D = tau - tau'`` are, to first order, a damping ``-k D``. The identifier's replica
+    lag 1 ms long (short) moves the identified damping by ``+k`` (``-k``) x 1 ms, 70 N s/m
+    on the 70 N/mm wall, however far that is from the contact's own damping."""
+    k = spacehil.load_scenario(VW).contact.stiffness_N_per_m
+
+    def damping(lag_s):
+        res = spacehil.run(VW, "hifi", **{"compensation.identification.sensor_time_constant_s":
+                                          lag_s})  # fmt: skip
+        return res.summary["identification"]["damping_mean_Ns_per_m"]
+
+    right, long_, short = damping(0.002), damping(0.003), damping(0.001)
+    for shift, want in ((long_ - right, k * 0.001), (short - right, -k * 0.001)):
+        assert shift == pytest.approx(want, rel=0.1), (shift, want)  # first order, noise

@@ -31,17 +31,27 @@ def file_in_the_way(path: str | Path) -> Path | None:
     exists when that one is a file (or a symbolic link to nothing); None when
     the folder can be there.
     """
-    p = Path(path)
-    while not os.path.lexists(p) and p != p.parent:
-        p = p.parent
-    if p.is_symlink() and not p.exists():  # a link to nothing (or a loop): no folder there
+    p = _nearest_there(path)
+    if _dangling(p):  # a link to nothing (or a loop): no folder there
         return p
     return p if os.path.lexists(p) and not p.is_dir() else None
 
 
+def _nearest_there(path: str | Path) -> Path:
+    """``path``, or the nearest of its parents that exists (a link counts, even to nothing)."""
+    p = Path(path)
+    while not os.path.lexists(p) and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _dangling(p: Path) -> bool:
+    return p.is_symlink() and not p.exists()
+
+
 def what_is_in_the_way(p: Path) -> str:
     """``"a file"`` or ``"a link to nothing"``: what :func:`file_in_the_way` found."""
-    return "a link to nothing" if p.is_symlink() and not p.exists() else "a file"
+    return "a link to nothing" if _dangling(p) else "a file"
 
 
 def cannot_write(path: str | Path) -> str | None:
@@ -52,9 +62,7 @@ def cannot_write(path: str | Path) -> str | None:
     folder is made in ``path``, or in the nearest of its parents that
     exists, and removed at once. Call :func:`file_in_the_way` first.
     """
-    p = Path(path)
-    while not os.path.lexists(p) and p != p.parent:
-        p = p.parent
+    p = _nearest_there(path)
     try:
         os.rmdir(tempfile.mkdtemp(prefix=".spacehil-", dir=p))
     except OSError as exc:

@@ -58,6 +58,7 @@ from .base import CLOCK_PACED
 from .errors import RigError, RigUnreachableError
 from .net import (
     LOOPBACK,
+    SequenceResync,
     format_address,
     local_address_towards,
     parse_address,
@@ -413,6 +414,12 @@ SEQUENCE_RESYNC_AFTER = 3
 #: (0.15 s of records at the Net F/T's 7 kHz).
 SEQUENCE_RESYNC_BEHIND = 1024
 
+
+def _counts_up(a: int, b: int) -> bool:
+    """``a`` comes after ``b`` in the 32-bit ``rdt_sequence`` (which wraps)."""
+    return 0 < (a - b) & 0xFFFFFFFF < 1 << 31
+
+
 #: Most datagrams one drain reads (a 7 kHz stream leaves 28 per 4 ms cycle).
 MAX_DRAIN = 4096
 
@@ -530,8 +537,7 @@ class NetFtDriver:
         self._latest: _Sample | None = None
         self._any = False
         self._last_seq: int | None = None
-        self._behind = 0  # records in a row behind the last one taken, counting up
-        self._behind_seq = 0  # the last of them
+        self._resync = SequenceResync(SEQUENCE_RESYNC_AFTER)
         self._last_status = 0
         self._filled_seq: int | None = None
         self._t_open = time.perf_counter()
@@ -690,19 +696,14 @@ class NetFtDriver:
             if d >= 1 << 31:
                 # a new sequence only far behind (not a reordered record) and counting up
                 far = (1 << 32) - d > SEQUENCE_RESYNC_BEHIND
-                ahead = self._behind == 0 or (
-                    0 < (rec.rdt_sequence - self._behind_seq) & 0xFFFFFFFF < 1 << 31
-                )
-                self._behind = (self._behind + 1 if ahead else 1) if far else 0
-                self._behind_seq = rec.rdt_sequence
-                if self._behind < SEQUENCE_RESYNC_AFTER:
+                if not self._resync.behind(rec.rdt_sequence, far, _counts_up):
                     c["out_of_order"] += 1
                     return
                 c["resyncs"] += 1  # the sensor restarted, or one record was far ahead
             elif d > 1:
                 c["gaps"] += 1
                 c["lost"] += d - 1
-        self._behind = 0
+        self._resync.reset()
         self._last_seq = rec.rdt_sequence
         self._last_status = rec.status
         if rec.status != 0:

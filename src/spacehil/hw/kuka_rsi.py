@@ -89,6 +89,7 @@ block beyond their timeout, take no lock and make one or two system calls.
 from __future__ import annotations
 
 import math
+import operator
 import re
 import socket
 import time
@@ -103,7 +104,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from ..boundary import RATES_VALID, ROBOT_VALID
 from ..robot.kinematics import KUKA_AXIS_OFFSET_RAD, KUKA_AXIS_SIGN
 from .base import ROBOT_PACED
-from .net import LOOPBACK, format_address, parse_address, resolve, udp_socket
+from .net import LOOPBACK, SequenceResync, format_address, parse_address, resolve, udp_socket
 
 __all__ = [
     "RSI_DEFAULT_PORT",
@@ -701,8 +702,7 @@ class RsiDriver:
         self._last: RobPacket | None = None
         self._last_t: float | None = None
         self._last_ipoc: int | None = None
-        self._behind = 0  # packets in a row behind the last accepted IPOC, each ahead of the
-        self._behind_ipoc = 0  # one before it (the last of them): a new sequence
+        self._resync = SequenceResync(IPOC_RESYNC_AFTER)
         self._last_delay: int | None = None
         self._late_prev = 0
         self._unanswered_prev = 0
@@ -866,17 +866,14 @@ class RsiDriver:
                 # Timeout reaches, each ahead of the one before it. A frozen IPOC (d == 0,
                 # a stalled controller), a late, reordered or replayed packet never is one
                 far = -d > cfg.timeout_cycles * cfg.ipoc_per_cycle
-                ahead = self._behind == 0 or pkt.ipoc > self._behind_ipoc
-                self._behind = (self._behind + 1 if ahead else 1) if far else 0
-                self._behind_ipoc = pkt.ipoc
-                if self._behind < IPOC_RESYNC_AFTER:
+                if not self._resync.behind(pkt.ipoc, far, operator.gt):
                     c["ipoc_backwards"] += 1
                     return None
                 c["ipoc_resyncs"] += 1  # the peer's sequence restarted: follow it
                 # the ticks go on from the last packet's (tick_of)
                 self._ipoc0 += pkt.ipoc - self._last_ipoc - cfg.ipoc_per_cycle
                 d = cfg.ipoc_per_cycle
-            self._behind = 0
+            self._resync.reset()
             step = cfg.ipoc_per_cycle
             if d > step:
                 missing = max(1, round(d / step) - 1)

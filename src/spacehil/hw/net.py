@@ -12,6 +12,7 @@ import socket
 from .errors import RigError
 
 __all__ = [
+    "SequenceResync",
     "LOOPBACK",
     "parse_address",
     "format_address",
@@ -168,3 +169,48 @@ def udp_socket(bind: tuple, what: str, rcvbuf: int | None = None) -> socket.sock
         sock.close()
         raise RigError(f"{what}: cannot bind UDP {format_address(bind)}: {exc}") from None
     return sock
+
+
+class SequenceResync:
+    """When a link's sequence numbers jumped back for good: a new sequence to take up.
+
+    Both drivers drop a packet whose sequence number (RSI's IPOC, Net F/T's
+    ``rdt_sequence``) is not ahead of the last one taken. A peer that
+    restarted, or one bogus packet far ahead, would then have every later
+    packet dropped. :meth:`behind` counts the dropped packets in a row that
+    are *far* behind (beyond what lateness or reordering explains, the caller
+    says) and count up among themselves; at ``after`` of them the caller takes
+    the sequence up anew. A repeated number, or an old one out of order, resets
+    the count, so a frozen peer never passes for a live one.
+
+    Parameters
+    ----------
+    after : int
+        Far-behind packets in a row, counting up, that make a new sequence.
+    """
+
+    def __init__(self, after: int = 3):
+        self.after = after
+        self._n = 0
+        self._last = 0
+
+    def behind(self, seq: int, far: bool, counts_up) -> bool:
+        """One packet behind the last one taken: True if it starts the new sequence.
+
+        Parameters
+        ----------
+        seq : int
+            Its sequence number.
+        far : bool
+            It is further behind than lateness or reordering explains.
+        counts_up : callable
+            ``counts_up(a, b)``: ``a`` comes after ``b`` in the peer's numbering.
+        """
+        ahead = self._n == 0 or counts_up(seq, self._last)
+        self._n = (self._n + 1 if ahead else 1) if far else 0
+        self._last = seq
+        return self._n >= self.after
+
+    def reset(self) -> None:
+        """A packet ahead of the last one was taken."""
+        self._n = 0
